@@ -1,0 +1,178 @@
+"""Compiled state derivatives of Model 1 and Model 2 and the fixed-step RK4 that integrates them.
+
+Pure numerics: functions of (state, signed rotor speeds, plant vector) only, compiled with numba
+so that one derivative costs a few hundred nanoseconds. The plant vector ``p`` is built once by
+``mavquad.models.plant.compile_plant``; its slots are the constants below. The layout of the state
+is ``mavquad.state``. Equations and every correction of the paper are in docs/models.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# plant-vector slots
+G, MASS, JX, JY, JZ, B, KQ, RADIUS, GAMMA, TH0, TH1 = range(11)
+KLIN = 11  # 3 slots: K1, K2, K3
+KANG = 14  # 3 slots: K5 (roll), K4 (pitch), K6 (yaw)
+POS = 17  # 12 slots: rotor hub positions, row-major (4, 3)
+FLAP, GYRO, VREL_BODY = 29, 30, 31  # Model 2 switches (1.0 on, 0.0 off)
+N_PLANT = 32
+
+MODEL_SIMPLE = 1
+MODEL_FULL = 2
+
+
+@njit(cache=True)
+def _euler_rates(phi: float, the: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+    """Body rates -> ZYX Euler rates (roll, pitch, yaw), the toolbox's inverse Wronskian."""
+    sp, cp, ct, st = math.sin(phi), math.cos(phi), math.cos(the), math.sin(the)
+    dyaw = (sp / ct) * q + (cp / ct) * r
+    dpitch = (cp * ct / ct) * q + (-sp * ct / ct) * r
+    droll = (ct / ct) * p + (sp * st / ct) * q + (cp * st / ct) * r
+    return droll, dpitch, dyaw
+
+
+@njit(cache=True)
+def _rotation(phi: float, the: float, psi: float) -> np.ndarray:
+    """R = Rz(psi) Ry(the) Rx(phi): body FRD -> world NED."""
+    cf, sf, ct, st, cs, ss = (math.cos(phi), math.sin(phi), math.cos(the), math.sin(the),
+                              math.cos(psi), math.sin(psi))
+    rot = np.empty((3, 3))
+    rot[0, 0] = ct * cs
+    rot[0, 1] = sf * st * cs - cf * ss
+    rot[0, 2] = cf * st * cs + sf * ss
+    rot[1, 0] = ct * ss
+    rot[1, 1] = sf * st * ss + cf * cs
+    rot[1, 2] = cf * st * ss - sf * cs
+    rot[2, 0] = -st
+    rot[2, 1] = sf * ct
+    rot[2, 2] = cf * ct
+    return rot
+
+
+@njit(cache=True)
+def deriv_simple(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Model 1: the paper's eq. 2 (errata corrected), thrust F = b w^2, drag torque k w|w|.
+
+    Its angular equations give Euler-angle accelerations (eta'' = M / J, the paper's small-angle
+    model); they are mapped exactly onto body-rate derivatives, w' = W eta'' + W' eta'.
+    """
+    phi, the, psi = x[3], x[4], x[5]
+    pr, qr, rr = x[9], x[10], x[11]
+    thrust = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(4):
+        f = p[B] * w[i] * w[i]
+        thrust += f
+        mx -= p[POS + 3 * i + 1] * f
+        my += p[POS + 3 * i] * f
+        mz += p[KQ] * w[i] * abs(w[i])
+    droll, dpitch, dyaw = _euler_rates(phi, the, pr, qr, rr)
+    ddroll = (mx - p[KANG] * droll) / p[JX]
+    ddpitch = (my - p[KANG + 1] * dpitch) / p[JY]
+    ddyaw = (mz - p[KANG + 2] * dyaw) / p[JZ]
+    sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(the), math.cos(the)
+    rot = _rotation(phi, the, psi)
+    out = np.empty(12)
+    out[0], out[1], out[2] = x[6], x[7], x[8]
+    out[3], out[4], out[5] = droll, dpitch, dyaw
+    for k in range(3):
+        out[6 + k] = -thrust * rot[k, 2] / p[MASS] - p[KLIN + k] * x[6 + k] / p[MASS]
+    out[8] += p[G]
+    # w = W(eta) eta':  p = phi' - st psi',  q = cf theta' + sf ct psi',  r = -sf theta' + cf ct psi'
+    out[9] = ddroll - st * ddyaw - ct * dpitch * dyaw
+    out[10] = (cf * ddpitch + sf * ct * ddyaw
+               - sf * droll * dpitch + cf * ct * droll * dyaw - sf * st * dpitch * dyaw)
+    out[11] = (-sf * ddpitch + cf * ct * ddyaw
+               - cf * droll * dpitch - sf * ct * droll * dyaw - cf * st * dpitch * dyaw)
+    return out
+
+
+@njit(cache=True)
+def deriv_full(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Model 2: the Pounds/Corke quadrotor as Robotics Toolbox for Python's MultiRotor.deriv.
+
+    Per rotor: hub air velocity, advance ratio, inflow, flapping a1s/b1s, tilted thrust, drag
+    torque; rigid body with -w x Jw. Switches: FLAP (flapping), GYRO (-w x Jw), VREL_BODY (use
+    R^T v, the physically consistent hub velocity, instead of the toolbox's world-frame v).
+    """
+    phi, the, psi = x[3], x[4], x[5]
+    o0, o1, o2 = x[9], x[10], x[11]
+    rot = _rotation(phi, the, psi)
+    if p[VREL_BODY] != 0.0:
+        v0 = rot[0, 0] * x[6] + rot[1, 0] * x[7] + rot[2, 0] * x[8]
+        v1 = rot[0, 1] * x[6] + rot[1, 1] * x[7] + rot[2, 1] * x[8]
+        v2 = rot[0, 2] * x[6] + rot[1, 2] * x[7] + rot[2, 2] * x[8]
+    else:
+        v0, v1, v2 = x[6], x[7], x[8]
+    flap_slope = 8.0 / 3.0 * p[TH0] + 2.0 * p[TH1]
+    fx = fy = fz = 0.0
+    tx = ty = tz = 0.0
+    for i in range(4):
+        wi = abs(w[i])
+        if wi == 0.0:
+            continue  # the limit w -> 0: no thrust, no torque (the toolbox raises instead)
+        dx, dy, dz = p[POS + 3 * i], p[POS + 3 * i + 1], p[POS + 3 * i + 2]
+        a1s = 0.0
+        b1s = 0.0
+        if p[FLAP] != 0.0:
+            vr0 = o1 * dz - o2 * dy + v0
+            vr1 = o2 * dx - o0 * dz + v1
+            vr2 = o0 * dy - o1 * dx + v2
+            mu = math.sqrt(vr0**2 + vr1**2) / (wi * p[RADIUS])
+            lc = vr2 / (wi * p[RADIUS])
+            j = math.atan2(vr1, vr0)
+            beta = (flap_slope * mu - 2 * lc * mu) / (1 - mu**2 / 2)
+            a1s = math.cos(j) * beta - 16 / p[GAMMA] / wi * o1
+            b1s = -math.sin(j) * beta - 16 / p[GAMMA] / wi * o0
+        t = p[B] * w[i] ** 2
+        t0 = t * (-math.cos(b1s) * math.sin(a1s))
+        t1 = t * math.sin(b1s)
+        t2 = t * (-math.cos(a1s) * math.cos(b1s))
+        fx += t0
+        fy += t1
+        fz += t2
+        # -(T x D) - Q  with  Q = -k w|w| e3
+        tx -= t1 * dz - t2 * dy
+        ty -= t2 * dx - t0 * dz
+        tz -= t0 * dy - t1 * dx
+        tz += p[KQ] * w[i] * wi
+    if p[GYRO] != 0.0:
+        h0, h1, h2 = p[JX] * o0, p[JY] * o1, p[JZ] * o2
+        tx -= o1 * h2 - o2 * h1
+        ty -= o2 * h0 - o0 * h2
+        tz -= o0 * h1 - o1 * h0
+    droll, dpitch, dyaw = _euler_rates(phi, the, o0, o1, o2)
+    out = np.empty(12)
+    out[0], out[1], out[2] = x[6], x[7], x[8]
+    out[3], out[4], out[5] = droll, dpitch, dyaw
+    out[6] = (rot[0, 0] * fx + rot[0, 1] * fy + rot[0, 2] * fz) / p[MASS]
+    out[7] = (rot[1, 0] * fx + rot[1, 1] * fy + rot[1, 2] * fz) / p[MASS]
+    out[8] = p[G] + (rot[2, 0] * fx + rot[2, 1] * fy + rot[2, 2] * fz) / p[MASS]
+    out[9] = tx / p[JX]
+    out[10] = ty / p[JY]
+    out[11] = tz / p[JZ]
+    return out
+
+
+@njit(cache=True)
+def deriv(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Dispatch to the model named by ``kind`` (MODEL_SIMPLE or MODEL_FULL)."""
+    if kind == MODEL_SIMPLE:
+        return deriv_simple(x, w, p)
+    return deriv_full(x, w, p)
+
+
+@njit(cache=True)
+def rk4_step(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
+    """One classical fourth-order Runge-Kutta step with rotor speeds held over the step."""
+    k1 = deriv(kind, x, w, p)
+    k2 = deriv(kind, x + 0.5 * dt * k1, w, p)
+    k3 = deriv(kind, x + 0.5 * dt * k2, w, p)
+    k4 = deriv(kind, x + dt * k3, w, p)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
