@@ -1,0 +1,5 @@
+"""Allow ``python -m mavquad``."""
+
+from mavquad.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,80 @@
+"""Command line: ``mavquad paper``, ``mavquad sim`` and ``mavquad demo``; a thin layer over the API.
+
+Bad flags and files end with one readable line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from mavquad.params import ParamsError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad flag in one line (exit 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from mavquad.experiment import PAPER_DURATION_S, paper_runs, run, study_runs
+    from mavquad.report import summarize, write_csv, write_figures, write_summary
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    specs = paper_runs(args.controller, args.profile, args.mixer)
+    if args.study:
+        specs += study_runs(args.profile)
+    results = {}
+    for spec in specs:
+        with tqdm(total=PAPER_DURATION_S, desc=f"{spec.name:22s}", unit="sim s", leave=False,
+                  bar_format="{desc} {bar} {n:.1f}/{total:.0f} s", disable=args.quiet) as bar:
+            def progress(t: float, bar: tqdm = bar) -> None:
+                bar.update(t - bar.n)
+
+            results[spec.name] = run(spec, progress)
+        write_csv(out / f"{spec.name}.csv", results[spec.name])
+    figs = write_figures(out, results)
+    table = write_summary(out / "summary.md", [summarize(name, r) for name, r in results.items()])
+    print(table, end="")
+    print(f"wrote {len(results)} CSV files, {len(figs)} figures and summary.md to {out}")
+    return 0
+
+
+def _add_paper(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("paper", help="reproduce the paper's section-3 experiment (CSV, PNG, summary)")
+    p.add_argument("--out", type=Path, default=Path("mavquad-out/paper"), help="output folder")
+    p.add_argument("--controller", default="paper_pd", help="controller file or name (params/controllers)")
+    p.add_argument("--mixer", choices=("exact", "paper_eq3", "matlab_cm4"), help="override the mixer")
+    p.add_argument("--profile", choices=("minjerk", "step"), default="minjerk", help="reference between waypoints")
+    p.add_argument("--study", action="store_true", help="also the runs that isolate each finding's cause")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_paper)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mavquad", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_paper(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``mavquad`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ParamsError as exc:
+        print(f"mavquad: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130

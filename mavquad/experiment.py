@@ -1,0 +1,83 @@
+"""The paper's section-3 experiment as data: which runs, with which model, vehicle and controller.
+
+A :class:`RunSpec` names everything a run needs; :func:`run` flies it. ``paper_runs`` gives the
+four runs of the paper's Figs. 5-8 (Model 1 and Model 2, arm l1 and l2); ``study_runs`` adds
+the runs that isolate the causes of its findings (docs/paper-reproduction.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from mavquad.control.controllers import build_controller
+from mavquad.control.reference import paper_reference
+from mavquad.models import ModelOptions, build_model
+from mavquad.params import load_controller, load_vehicle
+from mavquad.simulate import SimResult, simulate
+from mavquad.state import hover_state
+
+__all__ = ["PAPER_DURATION_S", "RunSpec", "paper_runs", "run", "study_runs"]
+
+PAPER_DURATION_S = 20.0  # Table 1's t_f
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RunSpec:
+    """One flight of the experiment."""
+
+    name: str
+    model: str  # "simple" (Model 1) or "full" (Model 2)
+    vehicle: str  # params/vehicles name or path
+    controller: str  # params/controllers name or path
+    mixer: str | None = None  # override the controller file's mixer
+    layout: str | None = None  # override the frame layout (Model 2 is the toolbox's "plus")
+    options: ModelOptions = dataclasses.field(default_factory=ModelOptions)
+    profile: str = "minjerk"
+    dt_s: float = 1e-3
+    controller_rate_hz: float | None = None  # None: the controller file's rate
+
+
+def run(spec: RunSpec, progress: Callable[[float], None] | None = None) -> SimResult:
+    """Fly ``spec`` through the paper's mission from rest at the start point."""
+    vehicle = load_vehicle(spec.vehicle)
+    if spec.layout is not None:
+        vehicle = dataclasses.replace(vehicle, frame=dataclasses.replace(vehicle.frame, layout=spec.layout))
+    cparams = load_controller(spec.controller)
+    if spec.mixer is not None:
+        cparams = dataclasses.replace(cparams, mixer=spec.mixer)
+    rate = cparams.rate_hz if spec.controller_rate_hz is None else spec.controller_rate_hz
+    reference = paper_reference(spec.profile)
+    model = build_model(spec.model, vehicle, spec.options)
+    x0 = hover_state(reference(0.0).pos_ned, reference(0.0).yaw_rad)
+    return simulate(model, build_controller(cparams, vehicle), reference, x0, PAPER_DURATION_S,
+                    dt_s=spec.dt_s, controller_rate_hz=rate, progress=progress)
+
+
+def paper_runs(controller: str = "paper_pd", profile: str = "minjerk", mixer: str | None = None) -> list[RunSpec]:
+    """The paper's four runs: Model 1 and Model 2 with arm l1 = 0.315 m and l2 = 1 m."""
+    return [
+        RunSpec(name=f"model{n}_{arm}", model=m, vehicle=f"paper_{arm}", controller=controller,
+                mixer=mixer, layout=None if m == "simple" else "plus", profile=profile)
+        for arm in ("l1", "l2") for n, m in ((1, "simple"), (2, "full"))
+    ]
+
+
+def study_runs(profile: str = "minjerk") -> list[RunSpec]:
+    """Runs that isolate what causes each of the paper's findings (Model 2, l1 and l2)."""
+    specs: list[RunSpec] = []
+    for arm in ("l1", "l2"):
+        full = {"model": "full", "vehicle": f"paper_{arm}", "layout": "plus", "profile": profile}
+        specs += [
+            RunSpec(name=f"m1_paper_eq3_{arm}", model="simple", vehicle=f"paper_{arm}", controller="paper_pd",
+                    mixer="paper_eq3", profile=profile),
+            RunSpec(name=f"m2_paper_eq3_{arm}", controller="paper_pd", mixer="paper_eq3", **full),
+            RunSpec(name=f"m2_noflap_{arm}", controller="paper_pd", options=ModelOptions(flapping=False), **full),
+            RunSpec(name=f"m2_sl_cm4_{arm}", controller="sl_quadrotor_cascade", **full),
+            RunSpec(name=f"m2_sl_cm4_noflap_{arm}", controller="sl_quadrotor_cascade",
+                    options=ModelOptions(flapping=False), **full),
+            RunSpec(name=f"m2_sl_exact_{arm}", controller="sl_quadrotor_cascade", mixer="exact", **full),
+            RunSpec(name=f"m2_rvc3_{arm}", controller="rvc3_cascade", **full),
+        ]
+    return specs
