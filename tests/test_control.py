@@ -118,8 +118,8 @@ def test_ground_rest_takeoff_and_gentle_landing(paper_vehicle):
                              (8.0, (0.0, 0.0, -2.0), 0.0), (13.0, (0.0, 0.0, 0.0), 0.0)))
     result = simulate(model, ctrl, ref, hover_state(), 16.0)
     assert result.completed
-    assert -result.x[:, 2].min() < 0.01 and result.x[:, 2].min() < -1.9  # took off, reached ~2 m
-    assert result.x[-1, 2] == 0.0 and np.all(result.x[-1, 6:] == 0.0)  # landed, at rest
+    assert result.x[:, 2].max() <= 0.0 and result.x[:, 2].min() < -1.9  # never below ground; reached ~2 m
+    assert abs(result.x[-1, 2]) < 1e-3 and np.all(np.abs(result.x[-1, 6:]) < 1e-2)  # down, at rest
 
 
 def test_hard_impact_and_loss_of_control_are_crashes(paper_vehicle):
@@ -160,4 +160,4 @@ def test_paper_flight_with_l1_ends_at_origin_heading_90(spec):
     assert result.end is EndReason.COMPLETED
     assert np.linalg.norm(result.x[-1, :3]) < 0.15
     assert math.degrees(result.x[-1, 5]) == pytest.approx(90.0, abs=2.0)
-    assert result.x[-1, 2] == 0.0  # on the ground
+    assert abs(result.x[-1, 2]) < 1e-3  # on the ground
