@@ -22,7 +22,7 @@ import numpy as np
 
 from mavquad.control.controllers import Controller
 from mavquad.control.reference import Setpoint
-from mavquad.models import Model
+from mavquad.models import Model, kernels
 from mavquad.state import FloatArray
 
 __all__ = ["ContactLimits", "EndReason", "Flight", "SimResult", "simulate"]
@@ -47,15 +47,23 @@ class ContactLimits:
     max_tilt_deg: float = 80.0
 
 
+_STATUS = {kernels.STATUS_IMPACT: EndReason.CRASH_IMPACT, kernels.STATUS_ATTITUDE: EndReason.CRASH_ATTITUDE,
+           kernels.STATUS_DIVERGED: EndReason.DIVERGED}
+
+
 @dataclass
 class Flight:
-    """Mutable simulation state: the vehicle's state, rotor speeds, time and contact."""
+    """Mutable simulation state: the vehicle's state, rotor speeds, time and contact.
+
+    Each :meth:`tick` samples the controller once and holds its rotor command (zero-order hold)
+    for ``controller_every`` physics steps, integrated in one compiled call.
+    """
 
     model: Model
-    controller: Controller
+    controller: Controller | Callable[[FloatArray, Setpoint], FloatArray]
     x: FloatArray
     dt_s: float = 1e-3
-    controller_every: int = 1  # run the controller every n physics steps (zero-order hold)
+    controller_every: int = 1  # physics steps per controller sample
     limits: ContactLimits = field(default_factory=ContactLimits)
     t_s: float = 0.0
     steps: int = 0
@@ -66,38 +74,30 @@ class Flight:
     def __post_init__(self) -> None:
         self.x = np.array(self.x, dtype=float)
         self.on_ground = self.limits.ground and self.x[2] >= 0.0
+        lim = self.limits
+        self._contact = np.array([float(lim.ground), lim.max_impact_speed_m_s,
+                                  math.cos(math.radians(lim.max_touchdown_tilt_deg)),
+                                  math.cos(math.radians(lim.max_tilt_deg))])
 
-    def step(self, sp: Setpoint) -> EndReason | None:
-        """Advance one physics step towards setpoint ``sp``; returns the end reason if it ended."""
+    @property
+    def tick_s(self) -> float:
+        """Simulated time of one tick (one controller period)."""
+        return self.dt_s * self.controller_every
+
+    def tick(self, sp: Setpoint) -> EndReason | None:
+        """Sample the controller towards ``sp`` and advance one controller period; the end reason if it ended."""
         if self.end is not None:
             return self.end
-        if self.steps % self.controller_every == 0:
-            self.w = self.controller(self.x, sp)
-        x = self.model.step(self.x, self.w, self.dt_s)
-        self.steps += 1
-        self.t_s = self.steps * self.dt_s
-        if not np.all(np.isfinite(x)):
-            self.end = EndReason.DIVERGED
-            return self.end
-        tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(x[3]) * math.cos(x[4])))))
-        if self.limits.ground and x[2] > 0.0:
-            if not self.on_ground and (x[8] > self.limits.max_impact_speed_m_s
-                                       or tilt > self.limits.max_touchdown_tilt_deg):
-                self.x = x
-                self.end = EndReason.CRASH_IMPACT
-                return self.end
-            x[2] = 0.0
-            x[3] = x[4] = 0.0
-            x[6:] = 0.0
-            self.on_ground = True
-        else:
-            self.on_ground = False
-            if tilt > self.limits.max_tilt_deg:
-                self.x = x
-                self.end = EndReason.CRASH_ATTITUDE
-                return self.end
+        self.w = np.asarray(self.controller(self.x, sp), dtype=float)
+        x, taken, status, self.on_ground = kernels.advance(
+            self.model.kind, self.x, self.w, self.model.plant, self.dt_s, self.controller_every,
+            self.on_ground, self._contact)
         self.x = x
-        return None
+        self.steps += taken
+        self.t_s = self.steps * self.dt_s
+        if status != kernels.STATUS_OK:
+            self.end = _STATUS[status]
+        return self.end
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,16 +127,15 @@ def simulate(model: Model, controller: Controller, reference: Callable[[float], 
     """
     every = 1 if controller_rate_hz <= 0 else max(1, round(1.0 / (controller_rate_hz * dt_s)))
     flight = Flight(model, controller, np.asarray(x0, float), dt_s, every, limits or ContactLimits())
-    n_steps = round(duration_s / dt_s)
-    log_every = max(1, round(1.0 / (log_rate_hz * dt_s)))
+    n_ticks = round(duration_s / flight.tick_s)
+    log_every = max(1, round(1.0 / (log_rate_hz * flight.tick_s)))
     ts, xs, ws, rp, ry = [0.0], [flight.x.copy()], [np.zeros(4)], [], []
     sp = reference(0.0)
     rp.append(sp.pos_ned)
     ry.append(sp.yaw_rad)
-    for i in range(n_steps):
-        if i % every == 0:
-            sp = reference(flight.t_s)
-        end = flight.step(sp)
+    for i in range(n_ticks):
+        sp = reference(flight.t_s)
+        end = flight.tick(sp)
         if end is not None or (i + 1) % log_every == 0:
             ts.append(flight.t_s)
             xs.append(flight.x.copy())

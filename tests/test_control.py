@@ -91,17 +91,19 @@ def test_cascade_holds_hover_and_rejects_a_lateral_offset(rtb_vehicle):
 
 
 def test_controller_at_its_own_rate_holds_commands_between_samples(paper_vehicle):
-    """rate_hz = 50 -> the rotor command changes only every 20 physics steps."""
+    """controller_every = 20: one controller sample, then 20 physics steps with that command held,
+    which is exactly 20 RK4 steps of the model with constant rotor speeds."""
     model = build_model("simple", paper_vehicle)
     ctrl = build_controller(load_controller("paper_pd"), paper_vehicle)
-    flight = Flight(model, ctrl, hover_state((0, 0, -2.0)), 1e-3, controller_every=20)
+    x0 = hover_state((0, 0, -2.0))
+    flight = Flight(model, ctrl, x0, 1e-3, controller_every=20)
     sp = Setpoint((1.0, 0.0, -2.5))
-    commands = []
-    for _ in range(60):
-        flight.step(sp)
-        commands.append(flight.w.copy())
-    changes = [i for i in range(1, 60) if not np.array_equal(commands[i], commands[i - 1])]
-    assert changes == [20, 40]
+    flight.tick(sp)
+    assert flight.steps == 20 and flight.t_s == pytest.approx(0.02)
+    x = x0.copy()
+    for _ in range(20):
+        x = model.step(x, ctrl(x0, sp), 1e-3)
+    np.testing.assert_allclose(flight.x, x, rtol=0, atol=1e-15)
 
 
 def test_ground_rest_takeoff_and_gentle_landing(paper_vehicle):
@@ -112,7 +114,7 @@ def test_ground_rest_takeoff_and_gentle_landing(paper_vehicle):
     # rotors commanded to idle: rests at z = 0
     flight = Flight(model, lambda x, sp: model.spins * 100.0, hover_state((0, 0, 0.0)))
     for _ in range(2000):
-        assert flight.step(Setpoint((0, 0, 0))) is None
+        assert flight.tick(Setpoint((0, 0, 0))) is None
     assert flight.on_ground and flight.x[2] == 0.0 and np.all(np.isfinite(flight.x))
     ref = WaypointReference(((0.0, (0.0, 0.0, 0.0), 0.0), (5.0, (0.0, 0.0, -2.0), 0.0),
                              (8.0, (0.0, 0.0, -2.0), 0.0), (13.0, (0.0, 0.0, 0.0), 0.0)))
@@ -125,12 +127,12 @@ def test_ground_rest_takeoff_and_gentle_landing(paper_vehicle):
 def test_hard_impact_and_loss_of_control_are_crashes(paper_vehicle):
     model = build_model("simple", paper_vehicle)
     falling = Flight(model, lambda x, sp: np.zeros(4), hover_state((0, 0, -5.0)))
-    while falling.step(Setpoint((0, 0, 0))) is None:
+    while falling.tick(Setpoint((0, 0, 0))) is None:
         pass
     assert falling.end is EndReason.CRASH_IMPACT and falling.t_s == pytest.approx(1.01, abs=0.01)
     spin = model.spins * np.array([900.0, 700.0, 700.0, 900.0])  # x frame: strong roll moment
     tumbling = Flight(model, lambda x, sp: spin, hover_state((0, 0, -50.0)))
-    while tumbling.step(Setpoint((0, 0, 0))) is None:
+    while tumbling.tick(Setpoint((0, 0, 0))) is None:
         pass
     assert tumbling.end is EndReason.CRASH_ATTITUDE
 

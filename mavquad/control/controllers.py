@@ -13,13 +13,14 @@ physically signed moments (RTB-python's sign; MATLAB's mirrored sign is cancelle
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from mavquad.control.mixer import Mixer, build_mixer
-from mavquad.control.reference import Setpoint, wrap_pi
+from mavquad.control import kernels as ck
+from mavquad.control.reference import Setpoint
 from mavquad.params import CascadeGains, ControllerParams, PaperPDGains, VehicleParams
 from mavquad.state import FloatArray
 
@@ -40,13 +41,8 @@ class Controller(Protocol):
         ...
 
 
-def _euler_rates(x: FloatArray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw rates from the body rates of state ``x`` (NED convention)."""
-    phi, the = x[3], x[4]
-    p, q, r = x[9], x[10], x[11]
-    sp, cp, ct = math.sin(phi), math.cos(phi), math.cos(the)
-    dyaw = (sp * q + cp * r) / ct
-    return p + math.sin(the) * dyaw, cp * q - sp * r, dyaw
+def _sp_vector(sp: Setpoint) -> FloatArray:
+    return np.array([*sp.pos_ned, *sp.vel_ned, sp.yaw_rad, sp.yaw_rate_rad_s])
 
 
 class _Mixed:
@@ -54,77 +50,56 @@ class _Mixed:
 
     mixer: Mixer
 
-    def demand(self, x: FloatArray, sp: Setpoint) -> tuple[FloatArray, float]:
+    def _demand(self, x: FloatArray, sp: FloatArray) -> tuple[float, float, float, float]:
         raise NotImplementedError
 
+    def demand(self, x: FloatArray, sp: Setpoint) -> tuple[FloatArray, float]:
+        mx, my, mz, thrust = self._demand(x, _sp_vector(sp))
+        return np.array([mx, my, mz]), thrust
+
     def __call__(self, x: FloatArray, sp: Setpoint) -> FloatArray:
-        moment, thrust = self.demand(x, sp)
-        return self.mixer(moment, thrust)
+        mx, my, mz, thrust = self._demand(x, _sp_vector(sp))
+        m = self.mixer
+        return ck.mix(m.inverse, m.spins, m.w2_min, m.w2_max, mx, my, mz, thrust)
 
 
 @dataclass(frozen=True, slots=True)
 class PaperPD(_Mixed):
-    """The paper's PD (eq. 8, Fig. 4, corrected eq. 6)."""
+    """The paper's PD (eq. 8, Fig. 4, corrected eq. 6); the law is ``control.kernels.paper_pd``."""
 
     gains: PaperPDGains
     mass_kg: float
     inertia_kg_m2: tuple[float, float, float]
     gravity_m_s2: float
     mixer: Mixer
+    _k: FloatArray = field(init=False, repr=False)
 
-    def demand(self, x: FloatArray, sp: Setpoint) -> tuple[FloatArray, float]:
-        k = self.gains
-        # to the paper's z-up frame: (x, -y, -z), (phi, -theta, -psi)
-        phi, the, psi = x[3], -x[4], -x[5]
-        droll, dpitch_ned, dyaw_ned = _euler_rates(x)
-        dthe, dpsi = -dpitch_ned, -dyaw_ned
-        ex, ey, ez = sp.pos_ned[0] - x[0], -(sp.pos_ned[1] - x[1]), -(sp.pos_ned[2] - x[2])
-        evx, evy, evz = sp.vel_ned[0] - x[6], -(sp.vel_ned[1] - x[7]), -(sp.vel_ned[2] - x[8])
-        u1 = k.kp_z * ez + k.kd_z * evz + self.gravity_m_s2
-        if k.tilt_compensation:
-            u1 /= max(math.cos(the) * math.cos(phi), 0.5)
-        u1 = max(u1, 0.1 * self.gravity_m_s2)  # eq. 6 divides by u1
-        ax = k.kp_xy * ex + k.kd_xy * evx
-        ay = k.kp_xy * ey + k.kd_xy * evy
-        smax = math.sin(math.radians(k.max_tilt_deg))
-        sp_, cp_ = math.sin(psi), math.cos(psi)
-        phi_d = math.asin(min(max((ax * sp_ - ay * cp_) / u1, -smax), smax))
-        the_d = math.asin(min(max((ax * cp_ + ay * sp_) / (u1 * math.cos(phi_d)), -smax), smax))
-        u2 = k.kp_att * (the_d - the) - k.kd_att * dthe
-        u3 = k.kp_att * (phi_d - phi) - k.kd_att * droll
-        u4 = k.kp_yaw * wrap_pi(-sp.yaw_rad - psi) + k.kd_yaw * (-sp.yaw_rate_rad_s - dpsi)
+    def __post_init__(self) -> None:
+        g = self.gains
+        object.__setattr__(self, "_k", np.array([
+            g.kp_z, g.kd_z, g.kp_xy, g.kd_xy, g.kp_att, g.kd_att, g.kp_yaw, g.kd_yaw,
+            math.sin(math.radians(g.max_tilt_deg)), float(g.tilt_compensation)]))
+
+    def _demand(self, x: FloatArray, sp: FloatArray) -> tuple[float, float, float, float]:
         jx, jy, jz = self.inertia_kg_m2
-        # back to FRD: roll moment as is, pitch and yaw flip sign
-        return np.array([jx * u3, -jy * u2, -jz * u4]), self.mass_kg * u1
+        return ck.paper_pd(x, sp, self._k, self.mass_kg, jx, jy, jz, self.gravity_m_s2)
 
 
 @dataclass(frozen=True, slots=True)
 class Cascade(_Mixed):
-    """The toolbox's cascade: x, y -> roll/pitch demand -> moments; z -> thrust; yaw."""
+    """The toolbox's cascade; the law is ``control.kernels.cascade``."""
 
     gains: CascadeGains
     mixer: Mixer
+    _k: FloatArray = field(init=False, repr=False)
 
-    def demand(self, x: FloatArray, sp: Setpoint) -> tuple[FloatArray, float]:
-        k = self.gains
-        phi, the, psi = x[3], x[4], x[5]
-        cs, ss = math.cos(psi), math.sin(psi)
-        ex, ey = sp.pos_ned[0] - x[0], sp.pos_ned[1] - x[1]
-        ebx, eby = cs * ex + ss * ey, -ss * ex + cs * ey
-        # body-frame velocity R^T v
-        cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(the), math.sin(the)
-        vx, vy, vz = x[6], x[7], x[8]
-        vbx = ct * cs * vx + ct * ss * vy - st * vz
-        vby = (sf * st * cs - cf * ss) * vx + (sf * st * ss + cf * cs) * vy + sf * ct * vz
-        vbz = (cf * st * cs + sf * ss) * vx + (cf * st * ss - sf * cs) * vy + cf * ct * vz
-        roll_d = k.p_xy * (eby - k.d_xy * vby)
-        pitch_d = -k.p_xy * (ebx - k.d_xy * vbx)
-        droll, dpitch, dyaw = _euler_rates(x)
-        tau_roll = k.p_att * (roll_d - phi - k.d_att * droll)
-        tau_pitch = k.p_att * (pitch_d - the - k.d_att * dpitch)
-        tau_yaw = k.p_yaw * (wrap_pi(sp.yaw_rad - psi) - k.d_yaw * dyaw)
-        thrust = k.thrust_ff_n - k.p_z * (sp.pos_ned[2] - x[2] - k.d_z * vbz)
-        return np.array([tau_roll, tau_pitch, tau_yaw]), thrust
+    def __post_init__(self) -> None:
+        g = self.gains
+        object.__setattr__(self, "_k", np.array([g.thrust_ff_n, g.p_z, g.d_z, g.p_xy, g.d_xy, g.p_att,
+                                                 g.d_att, g.p_yaw, g.d_yaw]))
+
+    def _demand(self, x: FloatArray, sp: FloatArray) -> tuple[float, float, float, float]:
+        return ck.cascade(x, sp, self._k)
 
 
 def build_controller(params: ControllerParams, vehicle: VehicleParams) -> PaperPD | Cascade:

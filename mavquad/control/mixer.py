@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavquad.control.kernels import mix
 from mavquad.frames import allocation_matrix, rotor_positions, rotor_spins
 from mavquad.params import MIXERS, VehicleParams
 from mavquad.state import FloatArray
@@ -39,8 +40,8 @@ class Mixer:
 
     def __call__(self, moment_frd: FloatArray, thrust_n: float) -> FloatArray:
         """Signed rotor speeds (rad/s) for body moments (N m, FRD) and upward thrust (N)."""
-        w2 = self.inverse @ np.array([moment_frd[0], moment_frd[1], moment_frd[2], thrust_n])
-        return self.spins * np.sqrt(np.clip(w2, self.w2_min, self.w2_max))
+        return mix(self.inverse, self.spins, self.w2_min, self.w2_max,
+                   float(moment_frd[0]), float(moment_frd[1]), float(moment_frd[2]), float(thrust_n))
 
 
 def build_mixer(preset: str, vehicle: VehicleParams, w_min: float, w_max: float) -> Mixer:

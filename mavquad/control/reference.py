@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mavquad.control.kernels import wrap_pi
+
 __all__ = ["PAPER_WAYPOINTS_NEU", "Setpoint", "WaypointReference", "paper_reference", "wrap_pi"]
 
 Vec3 = tuple[float, float, float]
@@ -22,11 +24,6 @@ PAPER_WAYPOINTS_NEU: tuple[tuple[Vec3, float], ...] = (
     ((5.0, -3.0, 3.0), 45.0),
     ((0.0, 0.0, 0.0), 90.0),
 )
-
-
-def wrap_pi(angle: float) -> float:
-    """Angle wrapped into [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True, slots=True)

@@ -176,3 +176,41 @@ def rk4_step(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray, dt: float) 
     k3 = deriv(kind, x + 0.5 * dt * k2, w, p)
     k4 = deriv(kind, x + dt * k3, w, p)
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+# contact-vector slots for advance()
+C_GROUND, C_MAX_IMPACT, C_COS_TOUCHDOWN, C_COS_TILT = range(4)
+STATUS_OK, STATUS_IMPACT, STATUS_ATTITUDE, STATUS_DIVERGED = range(4)
+
+
+@njit(cache=True)
+def advance(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray, dt: float, n: int,
+            on_ground: bool, contact: np.ndarray) -> tuple[np.ndarray, int, int, bool]:
+    """Up to ``n`` RK4 steps with rotor speeds held, ground contact and crash checks after each.
+
+    Returns (state, steps taken, status, on_ground). Ground (NED z = 0): a step ending below it
+    is a touchdown; a crash if descending faster than C_MAX_IMPACT or tilted beyond the
+    touchdown limit (cosine C_COS_TOUCHDOWN), else the vehicle is put at rest, level, on the
+    ground. In the air a tilt beyond C_COS_TILT is loss of control; a non-finite state divergence.
+    """
+    for i in range(n):
+        xn = rk4_step(kind, x, w, p, dt)
+        for k in range(12):
+            if not math.isfinite(xn[k]):
+                return xn, i + 1, STATUS_DIVERGED, on_ground
+        cos_tilt = math.cos(xn[3]) * math.cos(xn[4])
+        if contact[C_GROUND] != 0.0 and xn[2] > 0.0:
+            if not on_ground and (xn[8] > contact[C_MAX_IMPACT] or cos_tilt < contact[C_COS_TOUCHDOWN]):
+                return xn, i + 1, STATUS_IMPACT, on_ground
+            xn[2] = 0.0
+            xn[3] = 0.0
+            xn[4] = 0.0
+            for k in range(6, 12):
+                xn[k] = 0.0
+            on_ground = True
+        else:
+            on_ground = False
+            if cos_tilt < contact[C_COS_TILT]:
+                return xn, i + 1, STATUS_ATTITUDE, on_ground
+        x = xn
+    return x, n, STATUS_OK, on_ground

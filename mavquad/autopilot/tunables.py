@@ -1,0 +1,103 @@
+"""The vehicle's tunable parameters: names (PX4's where PX4 has one), types, bounds and targets.
+
+Each :class:`Tunable` says where its value lives: ``nav`` (navigation limits, live), ``airframe``
+(model choice and physical properties, applied between flights only: disarmed), ``paper_pd`` or
+``cascade`` (controller gains, live). Values are checked against the bounds before anything
+changes, so a refused value leaves the old one in place.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["TUNABLES", "Tunable", "TunableError", "by_name"]
+
+
+class TunableError(ValueError):
+    """A refused value; ``code`` is one of 'unknown', 'type', 'range', 'busy'."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True, slots=True)
+class Tunable:
+    name: str  # at most 16 characters (MAVLink param_id)
+    is_int: bool
+    default: float  # NaN: taken from the loaded vehicle/controller files
+    lo: float
+    hi: float
+    group: str  # nav | airframe | paper_pd | cascade
+    field: str  # attribute in its group
+    doc: str
+
+    def check(self, value: float) -> float:
+        """``value`` if it is acceptable, else :class:`TunableError`."""
+        if not math.isfinite(value):
+            raise TunableError("range", f"{self.name}: {value} is not a finite number")
+        if self.is_int and value != int(value):
+            raise TunableError("type", f"{self.name}: integer parameter, got {value}")
+        if not self.lo <= value <= self.hi:
+            raise TunableError("range", f"{self.name}: {value} outside [{self.lo}, {self.hi}]")
+        return float(value)
+
+
+_N = math.nan
+TUNABLES: tuple[Tunable, ...] = (
+    # navigation (PX4 names)
+    Tunable("MIS_TAKEOFF_ALT", False, 2.5, 0.5, 100.0, "nav", "takeoff_alt_m", "takeoff altitude above home, m"),
+    Tunable("RTL_RETURN_ALT", False, 10.0, 0.0, 200.0, "nav", "rtl_alt_m", "RTL climbs to at least this, m"),
+    Tunable("MPC_XY_CRUISE", False, 5.0, 0.5, 20.0, "nav", "cruise_m_s", "mission/goto horizontal speed, m/s"),
+    Tunable("MPC_Z_VEL_MAX_UP", False, 2.0, 0.5, 8.0, "nav", "up_m_s", "climb speed limit, m/s"),
+    Tunable("MPC_Z_VEL_MAX_DN", False, 1.0, 0.5, 4.0, "nav", "down_m_s", "descent speed limit, m/s"),
+    Tunable("MPC_LAND_SPEED", False, 0.7, 0.2, 1.5, "nav", "land_m_s", "final descent speed, m/s"),
+    Tunable("MPC_ACC_HOR", False, 2.0, 0.5, 10.0, "nav", "accel_m_s2", "setpoint acceleration limit, m/s^2"),
+    Tunable("MPC_YAWRAUTO_MAX", False, 45.0, 5.0, 360.0, "nav", "yaw_rate_deg_s", "heading rate limit, deg/s"),
+    Tunable("NAV_ACC_RAD", False, 1.0, 0.05, 50.0, "nav", "acceptance_m", "default acceptance radius, m"),
+    Tunable("MIS_YAW_ERR", False, 12.0, 1.0, 90.0, "nav", "yaw_err_deg", "heading error accepted at a waypoint, deg"),
+    Tunable("COM_DISARM_LAND", False, 2.0, 0.0, 20.0, "nav", "disarm_land_s", "disarm this long after landing, s"),
+    # airframe and model (between flights)
+    Tunable("SIM_MODEL", True, _N, 1, 2, "airframe", "model", "1 = Model 1 (simple), 2 = Model 2 (full)"),
+    Tunable("SIM_FLAPPING", True, 1, 0, 1, "airframe", "flapping", "Model 2 blade flapping on/off"),
+    Tunable("SIM_GYRO", True, 1, 0, 1, "airframe", "gyroscopic", "Model 2 -w x Jw term on/off"),
+    Tunable("SIM_HUB_VEL", True, 0, 0, 1, "airframe", "hub_velocity", "0 = toolbox hub velocity, 1 = body (R^T v)"),
+    Tunable("SIM_MASS_KG", False, _N, 0.2, 50.0, "airframe", "mass_kg", "vehicle mass, kg"),
+    Tunable("SIM_ARM_LEN_M", False, _N, 0.05, 3.0, "airframe", "arm_length_m", "CoG to rotor hub, m"),
+    Tunable("SIM_ROTOR_H_M", False, _N, -0.5, 0.5, "airframe", "rotor_height_m", "hub z (FRD), m; <0 above CoG"),
+    Tunable("SIM_IXX", False, _N, 1e-4, 10.0, "airframe", "ixx", "roll inertia, kg m^2"),
+    Tunable("SIM_IYY", False, _N, 1e-4, 10.0, "airframe", "iyy", "pitch inertia, kg m^2"),
+    Tunable("SIM_IZZ", False, _N, 1e-4, 10.0, "airframe", "izz", "yaw inertia, kg m^2"),
+    # the paper's PD (eq. 8 + Fig. 4)
+    Tunable("PD_KP_Z", False, _N, 0.0, 400.0, "paper_pd", "kp_z", "altitude P, 1/s^2"),
+    Tunable("PD_KD_Z", False, _N, 0.0, 100.0, "paper_pd", "kd_z", "altitude D, 1/s"),
+    Tunable("PD_KP_XY", False, _N, 0.0, 100.0, "paper_pd", "kp_xy", "horizontal P, 1/s^2"),
+    Tunable("PD_KD_XY", False, _N, 0.0, 50.0, "paper_pd", "kd_xy", "horizontal D, 1/s"),
+    Tunable("PD_KP_ATT", False, _N, 0.0, 5000.0, "paper_pd", "kp_att", "roll/pitch P, 1/s^2"),
+    Tunable("PD_KD_ATT", False, _N, 0.0, 500.0, "paper_pd", "kd_att", "roll/pitch D, 1/s"),
+    Tunable("PD_KP_YAW", False, _N, 0.0, 400.0, "paper_pd", "kp_yaw", "yaw P, 1/s^2"),
+    Tunable("PD_KD_YAW", False, _N, 0.0, 100.0, "paper_pd", "kd_yaw", "yaw D, 1/s"),
+    Tunable("PD_MAX_TILT", False, _N, 5.0, 60.0, "paper_pd", "max_tilt_deg", "tilt demand limit, deg"),
+    # the toolbox cascade
+    Tunable("CAS_T0", False, _N, 0.0, 500.0, "cascade", "thrust_ff_n", "thrust feed-forward, N"),
+    Tunable("CAS_P_Z", False, _N, 0.0, 500.0, "cascade", "p_z", "altitude P, N/m"),
+    Tunable("CAS_D_Z", False, _N, 0.0, 10.0, "cascade", "d_z", "altitude D time constant, s"),
+    Tunable("CAS_P_XY", False, _N, 0.0, 5.0, "cascade", "p_xy", "horizontal P, rad/m"),
+    Tunable("CAS_D_XY", False, _N, 0.0, 10.0, "cascade", "d_xy", "horizontal D time constant, s"),
+    Tunable("CAS_P_ATT", False, _N, 0.0, 1000.0, "cascade", "p_att", "roll/pitch P, N m/rad"),
+    Tunable("CAS_D_ATT", False, _N, 0.0, 10.0, "cascade", "d_att", "roll/pitch D time constant, s"),
+    Tunable("CAS_P_YAW", False, _N, 0.0, 1000.0, "cascade", "p_yaw", "yaw P, N m/rad"),
+    Tunable("CAS_D_YAW", False, _N, 0.0, 10.0, "cascade", "d_yaw", "yaw D time constant, s"),
+)
+
+_BY_NAME = {t.name: t for t in TUNABLES}
+assert all(len(t.name) <= 16 for t in TUNABLES)
+
+
+def by_name(name: str) -> Tunable:
+    """The tunable called ``name``, or :class:`TunableError` ('unknown')."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise TunableError("unknown", f"no parameter named {name!r}") from None

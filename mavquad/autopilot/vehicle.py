@@ -1,0 +1,527 @@
+"""The simulated vehicle's autopilot: arming, flight modes, navigation, missions, tunables, battery.
+
+It owns a :class:`mavquad.simulate.Flight` (model + controller + contact) and turns modes and
+mission items into setpoints with a :class:`PathFollower`. Commands return a
+:class:`Verdict` with a reason; the MAVLink layer maps them to MAV_RESULT codes. Everything runs
+on simulation time, advanced one physics step per :meth:`Autopilot.step`; nothing here reads a
+clock or touches the network.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavquad.autopilot.battery import Battery
+from mavquad.autopilot.mission import MissionItem, Nav
+from mavquad.autopilot.navigator import Limits, PathFollower
+from mavquad.autopilot.tunables import TUNABLES, Tunable, TunableError, by_name
+from mavquad.control.controllers import build_controller
+from mavquad.control.reference import Setpoint, wrap_pi
+from mavquad.geo import GeoOrigin
+from mavquad.models import ModelOptions, build_model
+from mavquad.params import ControllerParams, VehicleParams
+from mavquad.simulate import EndReason, Flight
+from mavquad.state import FloatArray, hover_state
+
+__all__ = ["Autopilot", "Landed", "MissionState", "Mode", "Verdict"]
+
+LANDED_CONFIRM_S = 0.3  # on the ground this long while descending = landed
+IDLE_FRACTION = 0.3  # armed on the ground: rotors at this fraction of the hover speed
+BELOW_GROUND_M = 1.0  # landing setpoint goes this far below the ground so that contact is firm
+
+
+class Mode(enum.Enum):
+    HOLD = "hold"
+    TAKEOFF = "takeoff"
+    MISSION = "mission"
+    RTL = "rtl"
+    LAND = "land"
+
+
+class Landed(enum.Enum):
+    ON_GROUND = "on_ground"
+    TAKEOFF = "takeoff"
+    IN_AIR = "in_air"
+    LANDING = "landing"
+
+
+class MissionState(enum.Enum):
+    NO_MISSION = 1
+    NOT_STARTED = 2
+    ACTIVE = 3
+    PAUSED = 4
+    COMPLETE = 5
+
+
+class Verdict(enum.Enum):
+    ACCEPTED = "accepted"
+    DENIED = "denied"
+    TEMPORARILY_REJECTED = "temporarily rejected"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    verdict: Verdict
+    reason: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.verdict is Verdict.ACCEPTED
+
+
+OK = Outcome(Verdict.ACCEPTED)
+
+
+def _denied(reason: str) -> Outcome:
+    return Outcome(Verdict.DENIED, reason)
+
+
+class Autopilot:
+    """One simulated quadrotor and its autopilot, stepped on simulation time."""
+
+    def __init__(self, vehicle: VehicleParams, controller: ControllerParams, model: str = "full",
+                 home: GeoOrigin | None = None, *, dt_s: float = 1e-3, options: ModelOptions | None = None) -> None:
+        self.home = home or GeoOrigin(47.397742, 8.545594, 488.0)
+        self.dt_s = dt_s
+        self._vehicle = vehicle
+        self._controller_params = controller
+        self._model_name = model
+        self._options = options or ModelOptions()
+        self.values: dict[str, float] = {}
+        for t in TUNABLES:
+            self.values[t.name] = t.default if not math.isnan(t.default) else self._from_files(t)
+        self.battery = Battery()
+        self.events: deque[tuple[str, str]] = deque(maxlen=64)  # (severity, text)
+        self.mission_events: deque[tuple[str, int]] = deque(maxlen=256)  # ("reached" | "current", seq)
+        self.mission: list[MissionItem] = []
+        self.mission_current = 0
+        self.mission_state = MissionState.NO_MISSION
+        self.armed = False
+        self.mode = Mode.HOLD
+        self.crashed: EndReason | None = None
+        self._build(hover_state())
+        self._reset_navigation()
+
+    # ----------------------------------------------------------------- construction
+    def _from_files(self, t: Tunable) -> float:
+        """Defaults of the airframe and gain tunables come from the loaded vehicle/controller files."""
+        v, c = self._vehicle, self._controller_params
+        airframe = {"model": 1 if self._model_name == "simple" else 2, "mass_kg": v.mass_kg,
+                    "arm_length_m": v.frame.arm_length_m, "rotor_height_m": v.frame.rotor_height_m,
+                    "ixx": v.inertia_kg_m2[0], "iyy": v.inertia_kg_m2[1], "izz": v.inertia_kg_m2[2]}
+        if t.group == "airframe":
+            return float(airframe[t.field])
+        gains = getattr(c, t.group)
+        return float(getattr(gains, t.field)) if gains is not None else math.nan
+
+    def _airframe(self) -> tuple[str, VehicleParams, ControllerParams, ModelOptions]:
+        """Vehicle, controller and model as the tunables now say."""
+        val = self.values
+        v = self._vehicle
+        v = dataclasses.replace(
+            v, mass_kg=val["SIM_MASS_KG"], inertia_kg_m2=(val["SIM_IXX"], val["SIM_IYY"], val["SIM_IZZ"]),
+            frame=dataclasses.replace(v.frame, arm_length_m=val["SIM_ARM_LEN_M"], rotor_height_m=val["SIM_ROTOR_H_M"]))
+        c = self._controller_params
+        for group in ("paper_pd", "cascade"):
+            gains = getattr(c, group)
+            if gains is not None:
+                fields = {t.field: val[t.name] for t in TUNABLES if t.group == group}
+                c = dataclasses.replace(c, **{group: dataclasses.replace(gains, **fields)})
+        options = ModelOptions(flapping=bool(val["SIM_FLAPPING"]), gyroscopic=bool(val["SIM_GYRO"]),
+                               hub_velocity="body" if val["SIM_HUB_VEL"] else "toolbox")
+        return ("simple" if val["SIM_MODEL"] == 1 else "full"), v, c, options
+
+    def _build(self, x: FloatArray) -> None:
+        name, vehicle, cparams, options = self._airframe()
+        self.model = build_model(name, vehicle, options)
+        self.controller = build_controller(cparams, vehicle)
+        every = 1 if cparams.rate_hz <= 0 else max(1, round(1 / (cparams.rate_hz * self.dt_s)))
+        old = getattr(self, "flight", None)
+        self.flight = Flight(self.model, self._rotor_command, x, self.dt_s, every)
+        if old is not None:
+            self.flight.steps, self.flight.t_s = old.steps, old.t_s
+        self._k_rotor = vehicle.rotor.torque_factor
+        self._idle = self.model.spins * IDLE_FRACTION * vehicle.hover_rotor_speed_rad_s()
+
+    def _reset_navigation(self) -> None:
+        x = self.flight.x
+        self.follower = PathFollower((x[0], x[1], x[2]), x[5])
+        self._target: tuple[float, float, float] = (x[0], x[1], x[2])
+        self._yaw_target: float | None = None
+        self._wants_air = False
+        self._descending = False
+        self._ground_time = 0.0
+        self._landed_time: float | None = None
+        self._hold_until: float | None = None
+        self._rtl_phase = 0
+        self._speed_override: float | None = None
+        self._sp = Setpoint((x[0], x[1], x[2]), yaw_rad=x[5])
+
+    # ----------------------------------------------------------------- queries
+    @property
+    def t_s(self) -> float:
+        return self.flight.t_s
+
+    @property
+    def x(self) -> FloatArray:
+        return self.flight.x
+
+    @property
+    def setpoint(self) -> Setpoint:
+        return self._sp
+
+    @property
+    def landed(self) -> Landed:
+        if self.flight.on_ground and not (self.armed and self._wants_air):
+            return Landed.ON_GROUND
+        if self.flight.on_ground or (self.mode is Mode.TAKEOFF and self.x[2] > self._target[2] + 0.5):
+            return Landed.TAKEOFF
+        return Landed.LANDING if self._descending else Landed.IN_AIR
+
+    @property
+    def in_air(self) -> bool:
+        return not self.flight.on_ground
+
+    def rotor_power_w(self) -> float:
+        """Aerodynamic shaft power of all rotors, k |w|^3 summed (W)."""
+        w = self.flight.w
+        return self._k_rotor * (abs(w[0]) ** 3 + abs(w[1]) ** 3 + abs(w[2]) ** 3 + abs(w[3]) ** 3)
+
+    def _limits(self) -> Limits:
+        v = self.values
+        cruise = self._speed_override if self._speed_override is not None else v["MPC_XY_CRUISE"]
+        down = v["MPC_LAND_SPEED"] if self._descending else v["MPC_Z_VEL_MAX_DN"]
+        return Limits(horizontal_m_s=cruise, up_m_s=v["MPC_Z_VEL_MAX_UP"], down_m_s=down,
+                      accel_m_s2=v["MPC_ACC_HOR"], yaw_rate_rad_s=math.radians(v["MPC_YAWRAUTO_MAX"]))
+
+    def _say(self, text: str, severity: str = "info") -> None:
+        self.events.append((severity, text))
+
+    # ----------------------------------------------------------------- commands
+    def arm(self, force: bool = False) -> Outcome:
+        if self.armed:
+            return OK
+        if self.crashed is not None:
+            return _denied(f"Arming denied: vehicle crashed ({self.crashed.value}); reboot to reset")
+        if self.in_air and not force:
+            return _denied("Arming denied: not on the ground")
+        if self.battery.remaining <= 0.05 and not force:
+            return _denied("Arming denied: battery empty")
+        self.armed = True
+        self._landed_time = None
+        self._say("Armed")
+        return OK
+
+    def disarm(self, force: bool = False) -> Outcome:
+        if not self.armed:
+            return OK
+        if self.in_air and not force:
+            return _denied("Disarming denied: vehicle in the air (use force to kill)")
+        self.armed = False
+        self._wants_air = False
+        self._descending = False
+        self.mode = Mode.HOLD
+        self._say("Disarmed")
+        return OK
+
+    def set_mode(self, mode: Mode) -> Outcome:
+        """Switch mode the way PX4 does for DO_SET_MODE."""
+        if mode is Mode.HOLD:
+            return self.hold()
+        if mode is Mode.MISSION:
+            return self.start_mission()
+        if mode is Mode.RTL:
+            return self.return_to_launch()
+        if mode is Mode.LAND:
+            return self.land()
+        return self.takeoff()
+
+    def hold(self) -> Outcome:
+        if self.mode is Mode.MISSION and self.mission_state is MissionState.ACTIVE:
+            self.mission_state = MissionState.PAUSED
+        self.mode = Mode.HOLD
+        self._descending = False
+        self._hold_here()
+        return OK
+
+    def _hold_here(self) -> None:
+        p = self.follower.pos
+        self._target = (p[0], p[1], p[2])
+        self._yaw_target = None
+
+    def takeoff(self, alt_rel_m: float | None = None) -> Outcome:
+        if not self.armed:
+            return _denied("Takeoff denied: disarmed")
+        if self.in_air:
+            return _denied("Takeoff denied: already flying")
+        alt = self.values["MIS_TAKEOFF_ALT"] if alt_rel_m is None else alt_rel_m
+        if not 0.5 <= alt <= 1000.0:
+            return _denied(f"Takeoff denied: altitude {alt:.1f} m out of range")
+        x = self.x
+        self.follower.reset((x[0], x[1], x[2]), x[5])
+        self._target = (x[0], x[1], -alt)
+        self._yaw_target = None
+        self._wants_air, self._descending = True, False
+        self.mode = Mode.TAKEOFF
+        self._say(f"Takeoff to {alt:.1f} m")
+        return OK
+
+    def land(self) -> Outcome:
+        if not self.in_air:
+            self._wants_air = False
+            return OK
+        self.mode = Mode.LAND
+        self._start_landing(None)
+        self._say("Landing")
+        return OK
+
+    def _start_landing(self, at: tuple[float, float] | None) -> None:
+        p = self.follower.pos if at is None else (at[0], at[1])
+        self._target = (p[0], p[1], BELOW_GROUND_M)
+        self._descending = True
+
+    def return_to_launch(self) -> Outcome:
+        if not self.armed:
+            return _denied("RTL denied: disarmed")
+        if not self.in_air:
+            return _denied("RTL denied: landed")
+        self.mode = Mode.RTL
+        self._rtl_phase = 0
+        alt = max(-self.x[2], self.values["RTL_RETURN_ALT"])
+        p = self.follower.pos
+        self._target = (p[0], p[1], -alt)
+        self._descending = False
+        self._say(f"Returning to launch at {alt:.1f} m")
+        return OK
+
+    def goto(self, north: float, east: float, down: float, yaw_rad: float | None) -> Outcome:
+        if not self.armed or not self.in_air:
+            return Outcome(Verdict.TEMPORARILY_REJECTED, "Reposition rejected: not flying")
+        self.hold()
+        self._target = (north, east, down)
+        self._yaw_target = yaw_rad
+        return OK
+
+    def change_speed(self, speed_m_s: float | None) -> Outcome:
+        """Horizontal speed for missions and gotos; None: back to MPC_XY_CRUISE."""
+        if speed_m_s is not None and not 0.1 <= speed_m_s <= 20.0:
+            return _denied(f"Speed {speed_m_s} m/s out of range 0.1..20")
+        self._speed_override = speed_m_s
+        return OK
+
+    # ----------------------------------------------------------------- mission
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """Replace the mission (called only once an upload is complete and valid)."""
+        if self.mode is Mode.MISSION:
+            self.hold()
+        self.mission = list(items)
+        self.mission_current = 0
+        self.mission_state = MissionState.NOT_STARTED if items else MissionState.NO_MISSION
+        self.mission_events.append(("current", 0))
+
+    def set_current(self, seq: int) -> Outcome:
+        if not 0 <= seq < max(1, len(self.mission)):
+            return _denied(f"Mission item {seq} does not exist")
+        self.mission_current = seq
+        self._hold_until = None
+        if self.mission_state is MissionState.COMPLETE:
+            self.mission_state = MissionState.PAUSED
+        self.mission_events.append(("current", seq))
+        return OK
+
+    def start_mission(self, first: int | None = None) -> Outcome:
+        if not self.mission:
+            return _denied("Mission start denied: no mission")
+        if not self.armed:
+            return _denied("Mission start denied: disarmed")
+        if first is not None:
+            out = self.set_current(first)
+            if not out.ok:
+                return out
+        if self.mission_state is MissionState.COMPLETE:
+            self.set_current(0)
+        self.mode = Mode.MISSION
+        self.mission_state = MissionState.ACTIVE
+        self._wants_air = True
+        self._descending = False
+        self._speed_override = None
+        if not self.in_air:
+            x = self.x
+            self.follower.reset((x[0], x[1], x[2]), x[5])
+        self.mission_events.append(("current", self.mission_current))
+        self._say(f"Mission started at item {self.mission_current}")
+        return OK
+
+    def _advance_mission(self) -> None:
+        seq = self.mission_current
+        self.mission_events.append(("reached", seq))
+        self._hold_until = None
+        if seq + 1 >= len(self.mission):
+            self.mission_state = MissionState.COMPLETE
+            self.mission_events.append(("current", seq))
+            self._say("Mission finished")
+            if self.mode is Mode.MISSION and not self._descending:
+                self.mode = Mode.HOLD
+                self._hold_here()
+            return
+        self.mission_current = seq + 1
+        self.mission_events.append(("current", seq + 1))
+
+    def _reached(self, target: tuple[float, float, float], radius: float, yaw: float) -> bool:
+        x = self.x
+        dist = math.sqrt((x[0] - target[0]) ** 2 + (x[1] - target[1]) ** 2 + (x[2] - target[2]) ** 2)
+        yaw_ok = math.isnan(yaw) or abs(wrap_pi(yaw - x[5])) < math.radians(self.values["MIS_YAW_ERR"])
+        return dist <= radius and yaw_ok
+
+    def _mission_tick(self) -> None:
+        for _ in range(len(self.mission) + 1):  # instant items complete within one tick
+            if self.mission_state is not MissionState.ACTIVE:
+                return
+            item = self.mission[self.mission_current]
+            if item.nav is Nav.CHANGE_SPEED:
+                self._speed_override = None if math.isnan(item.speed_m_s) else item.speed_m_s
+                self._advance_mission()
+                continue
+            if item.nav is Nav.RETURN_TO_LAUNCH:
+                self._advance_mission()
+                self.return_to_launch()
+                return
+            if item.nav is Nav.LAND:
+                self._mission_land(item)
+                return
+            self._mission_goto(item)
+            return
+
+    def _mission_goto(self, item: MissionItem) -> None:
+        if item.nav is Nav.DELAY:
+            target = (self.follower.pos[0], self.follower.pos[1], self.follower.pos[2])
+        elif item.nav is Nav.TAKEOFF:
+            assert item.target_ned is not None
+            target = (self.follower.pos[0], self.follower.pos[1], item.target_ned[2])
+        else:
+            assert item.target_ned is not None
+            target = item.target_ned
+        self._target = target
+        self._yaw_target = None if math.isnan(item.yaw_rad) else item.yaw_rad
+        radius = item.acceptance_radius_m or self.values["NAV_ACC_RAD"]
+        if self._hold_until is None and (item.nav is Nav.DELAY or self._reached(target, radius, item.yaw_rad)):
+            self._hold_until = self.t_s + item.hold_s
+        if self._hold_until is not None and self.t_s >= self._hold_until:
+            self._advance_mission()
+
+    def _mission_land(self, item: MissionItem) -> None:
+        if not self._descending:
+            at = None if item.target_ned is None else (item.target_ned[0], item.target_ned[1])
+            p = self.follower.pos if at is None else at
+            if math.hypot(self.x[0] - p[0], self.x[1] - p[1]) > 0.5:
+                self._target = (p[0], p[1], self.follower.pos[2])  # first fly over the landing point
+                self._yaw_target = None if math.isnan(item.yaw_rad) else item.yaw_rad
+                return
+            self._start_landing(at)
+
+    # ----------------------------------------------------------------- parameters
+    def set_param(self, name: str, value: float) -> float:
+        """Set tunable ``name``; returns the stored value or raises TunableError (old value kept)."""
+        t = by_name(name)
+        value = t.check(value)
+        if t.group == "airframe" and (self.armed or self.in_air):
+            raise TunableError("busy", f"{name}: the airframe can change only between flights (disarmed)")
+        if t.group in ("paper_pd", "cascade") and getattr(self._controller_params, t.group) is None:
+            raise TunableError("busy", f"{name}: the active controller is not {t.group}")
+        old = self.values[name]
+        self.values[name] = value
+        if t.group in ("airframe", "paper_pd", "cascade") and value != old:
+            try:
+                self._build(self.x)
+            except ValueError as exc:
+                self.values[name] = old
+                self._build(self.x)
+                raise TunableError("range", f"{name}: {exc}") from None
+        return value
+
+    def reboot(self) -> None:
+        """Back to home, on the ground, disarmed, battery full (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN)."""
+        t = self.flight.t_s
+        steps = self.flight.steps
+        self.armed = False
+        self.mode = Mode.HOLD
+        self.crashed = None
+        self.battery = Battery(self.battery.params)
+        self._build(hover_state())
+        self.flight.t_s, self.flight.steps = t, steps
+        self._reset_navigation()
+        self._say("Rebooted: on the ground at home")
+
+    # ----------------------------------------------------------------- stepping
+    def _rotor_command(self, x: FloatArray, sp: Setpoint) -> FloatArray:
+        if not self.armed:
+            return np.zeros(4)
+        if self.flight.on_ground and not self._wants_air:
+            return self._idle
+        return self.controller(x, sp)
+
+    def _navigate(self, dt: float) -> None:
+        if self.mode is Mode.MISSION:
+            self._mission_tick()
+        elif self.mode is Mode.TAKEOFF and self._reached(self._target, 0.5, math.nan):
+            self.mode = Mode.HOLD
+            self._say("Takeoff complete")
+        elif self.mode is Mode.RTL:
+            self._rtl_tick()
+        self._sp = self.follower.update(self._target, self._yaw_target, self._limits(), dt)
+
+    def _rtl_tick(self) -> None:
+        if self._rtl_phase == 0 and self._reached(self._target, 0.5, math.nan):
+            self._rtl_phase = 1
+            self._target = (0.0, 0.0, self._target[2])
+        elif self._rtl_phase == 1 and self._reached(self._target, 0.5, math.nan):
+            self._rtl_phase = 2
+            self._start_landing((0.0, 0.0))
+
+    def _update_landing(self) -> None:
+        on_ground = self.flight.on_ground
+        self._ground_time = self._ground_time + self.tick_s if on_ground else 0.0
+        if self._descending and self._ground_time >= LANDED_CONFIRM_S:
+            self._descending = False
+            self._wants_air = False
+            self._landed_time = self.t_s
+            x = self.x
+            self.follower.reset((x[0], x[1], x[2]), x[5])
+            self._target = (x[0], x[1], x[2])
+            self._say("Landing detected")
+            if self.mode is Mode.MISSION and self.mission_state is MissionState.ACTIVE:
+                self._advance_mission()
+            self.mode = Mode.HOLD
+        if (self.armed and self._landed_time is not None and on_ground
+                and self.t_s - self._landed_time >= self.values["COM_DISARM_LAND"]):
+            self._landed_time = None
+            self.disarm()
+
+    @property
+    def tick_s(self) -> float:
+        """Simulated seconds per :meth:`tick` (one controller period)."""
+        return self.flight.tick_s
+
+    def tick(self) -> None:
+        """Advance one controller period: navigation, control, physics, battery, landing logic."""
+        if self.crashed is not None:
+            self.flight.steps += self.flight.controller_every
+            self.flight.t_s = self.flight.steps * self.dt_s
+            return
+        self._navigate(self.tick_s)
+        end = self.flight.tick(self._sp)
+        self.battery.drain(self.rotor_power_w() if self.armed else 0.0, self.tick_s)
+        if end is not None:
+            self.crashed = end
+            self.armed = False
+            self._wants_air = False
+            self._say(f"Vehicle crashed: {end.value} at t = {self.t_s:.2f} s", "critical")
+            return
+        self._update_landing()
