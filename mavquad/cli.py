@@ -10,6 +10,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from mavquad import vehicle_cli
 from mavquad.params import ParamsError
 
 __all__ = ["main"]
@@ -65,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="mavquad", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_paper(sub)
+    vehicle_cli.add_parser(sub)
     return parser
 
 

@@ -1,0 +1,163 @@
+"""The vehicle's one UDP socket: MAVLink 2 codec, peers, inbound filtering, tlog.
+
+Every datagram is parsed on its own (a truncated or corrupted one cannot poison the next).
+What is not a valid MAVLink 2 message addressed to us is counted and dropped: bad CRC or
+framing, MAVLink 1 frames, messages targeted at another system. Peers are the ``--out``
+addresses plus every address that sent a valid message (MAVSDK ``udpout://``, MAVProxy, a second
+GCS); a learned peer silent for ``PEER_TIMEOUT_S`` of wall time is dropped. Outbound messages are
+packed once and sent to every peer.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+__all__ = ["Inbound", "MavLink", "mavlink2"]
+
+Address = tuple[str, int]
+PEER_TIMEOUT_S = 10.0
+MAX_DATAGRAMS_PER_POLL = 2000
+
+
+@dataclass(frozen=True, slots=True)
+class Inbound:
+    """A decoded message and who sent it."""
+
+    msg: mavlink2.MAVLink_message
+    addr: Address
+
+
+class _Sink:
+    """File-like target for pymavlink's encoder: keeps the last packed frame."""
+
+    def __init__(self) -> None:
+        self.frame = b""
+
+    def write(self, data: bytes) -> None:
+        self.frame = bytes(data)
+
+
+@dataclass
+class MavLink:
+    """A bound UDP socket speaking MAVLink 2 as (sysid, compid)."""
+
+    port: int
+    outs: list[Address]
+    sysid: int = 1
+    compid: int = 1
+    bind_host: str = "127.0.0.1"
+    tlog: Path | None = None
+    stats: Counter[str] = field(default_factory=Counter)
+
+    def __post_init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind((self.bind_host, self.port))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self._sink = _Sink()
+        self.encoder = mavlink2.MAVLink(self._sink, srcSystem=self.sysid, srcComponent=self.compid)
+        self._parser = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        self._parser.robust_parsing = True
+        self._learned: dict[Address, float] = {}
+        self._tlog: BinaryIO | None = self.tlog.open("ab") if self.tlog is not None else None
+
+    # ------------------------------------------------------------------ peers
+    @property
+    def peers(self) -> list[Address]:
+        return list(dict.fromkeys([*self.outs, *self._learned]))
+
+    def prune(self, wall_s: float) -> None:
+        """Forget learned peers that have been silent too long."""
+        for addr, last in list(self._learned.items()):
+            if wall_s - last > PEER_TIMEOUT_S and addr not in self.outs:
+                del self._learned[addr]
+
+    # ------------------------------------------------------------------ sending
+    def send(self, msg: mavlink2.MAVLink_message, to: Address | None = None, wall_unix_s: float = 0.0) -> None:
+        """Pack ``msg`` once and send it to ``to`` or to every peer."""
+        self.encoder.send(msg)
+        frame = self._sink.frame
+        self.stats["tx"] += 1
+        for addr in [to] if to is not None else self.peers:
+            try:
+                self.sock.sendto(frame, addr)
+            except OSError:
+                self.stats["tx_error"] += 1
+        self._log(frame, wall_unix_s)
+
+    def _log(self, frame: bytes, wall_unix_s: float) -> None:
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", int(wall_unix_s * 1e6)) + frame)
+
+    # ------------------------------------------------------------------ receiving
+    def _reset_parser(self) -> None:
+        p = self._parser
+        p.buf = bytearray()
+        p.buf_index = 0
+        p.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        p.have_prefix_error = False
+
+    def poll(self, wall_s: float, wall_unix_s: float = 0.0) -> list[Inbound]:
+        """Drain the socket; valid MAVLink 2 messages for us (or broadcast), oldest first."""
+        out: list[Inbound] = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self.stats["rx_error"] += 1
+                continue
+            self.stats["rx_datagrams"] += 1
+            self._reset_parser()
+            try:
+                msgs = self._parser.parse_buffer(data) or []
+            except Exception:  # pymavlink raises assorted errors on malformed input
+                self.stats["rx_malformed"] += 1
+                continue
+            for msg in msgs:
+                if self._accept(msg):
+                    self._learned[addr] = wall_s
+                    self._log(bytes(msg.get_msgbuf()), wall_unix_s)
+                    out.append(Inbound(msg, addr))
+        return out
+
+    def _accept(self, msg: mavlink2.MAVLink_message) -> bool:
+        if msg.get_type() == "BAD_DATA":
+            self.stats["rx_bad_data"] += 1
+            return False
+        buf = msg.get_msgbuf()
+        if not buf or buf[0] != mavlink2.PROTOCOL_MARKER_V2:
+            self.stats["rx_mavlink1"] += 1
+            return False
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+            self.stats["rx_own_echo"] += 1
+            return False
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.sysid):
+            self.stats["rx_other_system"] += 1
+            return False
+        self.stats["rx_ok"] += 1
+        return True
+
+    def wait(self, timeout_s: float) -> None:
+        """Block until a datagram arrives or ``timeout_s`` passes."""
+        try:
+            select.select([self.sock], [], [], timeout_s)
+        except (OSError, ValueError):  # closed under us (shutdown)
+            pass
+
+    def close(self) -> None:
+        self.sock.close()
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None

@@ -1,0 +1,175 @@
+"""The vehicle loop: drain the link, dispatch by message type, advance the sim, stream, heartbeat.
+
+Dispatch is a table from message type to handler; each handler runs isolated (an exception
+in one is counted and logged, never a crash or a stall). Simulated time advances in controller
+ticks up to where the injected clock says it should be, in slices of at most ``SLICE_S`` of
+wall time so that inbound messages are answered within milliseconds at any speedup.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+from mavquad.autopilot.vehicle import Autopilot, Outcome
+from mavquad.clock import Clock
+from mavquad.mavlink import commands, telemetry
+from mavquad.mavlink.link import Address, Inbound, MavLink
+from mavquad.mavlink.link import mavlink2 as m
+from mavquad.mavlink.mission import MissionProtocol
+from mavquad.mavlink.params import ParamProtocol
+from mavquad.mavlink.telemetry import Streams
+from mavquad.param_file import write_param_file
+
+__all__ = ["VehicleServer"]
+
+log = logging.getLogger("mavquad.vehicle")
+
+SLICE_S = 0.004  # wall time spent simulating before the socket is looked at again
+IDLE_S = 0.01  # longest wait when caught up
+HEARTBEAT_S = 1.0  # on simulation time and, at most, on wall time
+STATUSTEXT_LEN = 50
+_SEVERITY = {"emergency": m.MAV_SEVERITY_EMERGENCY, "critical": m.MAV_SEVERITY_CRITICAL,
+             "warning": m.MAV_SEVERITY_WARNING, "notice": m.MAV_SEVERITY_NOTICE, "info": m.MAV_SEVERITY_INFO}
+
+Handler = Callable[[m.MAVLink_message, Address], None]
+
+
+class VehicleServer:
+    """One autopilot on one MAVLink link, paced by one clock."""
+
+    def __init__(self, ap: Autopilot, link: MavLink, clock: Clock, *, save_params_to: Path | None = None) -> None:
+        self.ap = ap
+        self.link = link
+        self.clock = clock
+        self.save_params_to = save_params_to
+        self.streams = Streams()
+        self.mission = MissionProtocol(self)
+        self.params = ParamProtocol(self)
+        self.handlers: dict[str, Handler] = {
+            "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "PING": self._on_ping,
+            **self.mission.handlers, **self.params.handlers,
+        }
+        self._hb_sim = -math.inf
+        self._hb_wall = -math.inf
+        self._state = (ap.armed, ap.mode)
+        self._text_id = 0
+
+    # ------------------------------------------------------------------ sending
+    def send(self, msg: m.MAVLink_message, to: Address | None = None) -> None:
+        self.link.send(msg, to, self.clock.unix_s())
+
+    def send_message(self, msg_id: int) -> bool:
+        """Send message ``msg_id`` now (REQUEST_MESSAGE); False if the vehicle cannot produce it."""
+        if msg_id not in telemetry.BUILDERS:
+            return False
+        self.send(telemetry.build(msg_id, self.link.encoder, self.ap))
+        return True
+
+    def statustext(self, text: str, severity: str = "info") -> None:
+        """STATUSTEXT, split into 50-character chunks with an id when longer."""
+        chunks = [text[i:i + STATUSTEXT_LEN] for i in range(0, len(text), STATUSTEXT_LEN)] or [""]
+        self._text_id = (self._text_id % 65535) + 1 if len(chunks) > 1 else 0
+        for seq, chunk in enumerate(chunks):
+            self.send(self.link.encoder.statustext_encode(_SEVERITY[severity], chunk.encode(), self._text_id, seq))
+        log.info("%s", text)
+
+    def heartbeat(self) -> None:
+        self.send(telemetry.heartbeat(self.link.encoder, self.ap))
+        self._hb_sim, self._hb_wall = self.ap.t_s, self.clock.wall_s()
+
+    def set_mission_current(self, seq: int) -> Outcome:
+        out = self.ap.set_current(seq)
+        self._flush_events()
+        return out
+
+    def save_params(self) -> bool:
+        if self.save_params_to is None:
+            return False
+        write_param_file(self.save_params_to, self.ap.values)
+        return True
+
+    # ------------------------------------------------------------------ receiving
+    def _dispatch(self, inbound: Inbound) -> None:
+        handler = self.handlers.get(inbound.msg.get_type())
+        if handler is None:
+            self.link.stats["rx_unhandled"] += 1
+            return
+        try:
+            handler(inbound.msg, inbound.addr)
+        except Exception:  # isolate: one bad message must not stop the vehicle
+            self.link.stats["handler_error"] += 1
+            log.exception("handler for %s failed", inbound.msg.get_type())
+
+    def _on_command(self, msg: m.MAVLink_message, addr: Address) -> None:
+        target_comp = msg.target_component
+        if target_comp not in (0, self.link.compid):
+            return
+        cmd = commands.Command.from_int(msg) if msg.get_type() == "COMMAND_INT" else commands.Command.from_long(msg)
+        result, reason = commands.handle(self, cmd)
+        self.send(self.link.encoder.command_ack_encode(cmd.command, result, 0, 0, msg.get_srcSystem(),
+                                                       msg.get_srcComponent()), addr)
+        if reason:
+            self.statustext(reason, "warning" if result != m.MAV_RESULT_ACCEPTED else "info")
+        self._after_change()
+
+    def _on_ping(self, msg: m.MAVLink_message, addr: Address) -> None:
+        if msg.target_system == 0:
+            self.send(self.link.encoder.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                    msg.get_srcComponent()), addr)
+
+    # ------------------------------------------------------------------ stepping
+    def _flush_events(self) -> None:
+        ap = self.ap
+        while ap.events:
+            severity, text = ap.events.popleft()
+            self.statustext(text, severity)
+        while ap.mission_events:
+            kind, seq = ap.mission_events.popleft()
+            if kind == "reached":
+                self.send(self.link.encoder.mission_item_reached_encode(seq))
+            else:
+                self.send(telemetry.mission_current(self.link.encoder, ap))
+
+    def _after_change(self) -> None:
+        """Events out; an extra HEARTBEAT when arming or mode changed (MAVSDK reads both from it)."""
+        self._flush_events()
+        state = (self.ap.armed, self.ap.mode)
+        if state != self._state:
+            self._state = state
+            self.heartbeat()
+
+    def _stream(self) -> None:
+        enc, ap = self.link.encoder, self.ap
+        for msg_id in self.streams.due(ap.t_s):
+            self.send(telemetry.build(msg_id, enc, ap))
+        if ap.t_s - self._hb_sim >= HEARTBEAT_S or self.clock.wall_s() - self._hb_wall >= HEARTBEAT_S:
+            self.heartbeat()
+
+    def poll(self) -> None:
+        """One loop iteration: inbound messages, simulation up to the clock's target, streams."""
+        wall = self.clock.wall_s()
+        for inbound in self.link.poll(wall, self.clock.unix_s()):
+            self._dispatch(inbound)
+        target = self.clock.sim_target_s(self.ap.t_s)
+        ap = self.ap
+        while ap.t_s + 0.5 * ap.tick_s <= target:
+            ap.tick()
+            self._after_change()
+            self._stream()
+            if self.clock.wall_s() - wall > SLICE_S:
+                break
+        self._stream()
+        self.mission.tick(self.clock.wall_s())
+        self.link.prune(wall)
+
+    def serve(self, should_stop: Callable[[], bool], until_sim_s: float = math.inf) -> None:
+        """Run until ``should_stop()`` or simulated time reaches ``until_sim_s``."""
+        self.heartbeat()
+        while not should_stop() and self.ap.t_s < until_sim_s:
+            self.poll()
+            if self.ap.t_s + self.ap.tick_s <= self.clock.sim_target_s(self.ap.t_s):
+                continue  # behind: no waiting
+            self.link.wait(IDLE_S)

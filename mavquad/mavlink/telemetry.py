@@ -1,0 +1,213 @@
+"""Telemetry: one builder per message, the default stream rates, and the stream scheduler.
+
+Streams run on simulation time (a 10 Hz stream at speedup 10 is 100 messages per wall second,
+as PX4 SITL in lockstep). SET_MESSAGE_INTERVAL changes a stream for every peer; REQUEST_MESSAGE
+sends one now. HEARTBEAT is scheduled separately by the server, on both clocks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavquad.autopilot.vehicle import Autopilot, Landed, Mode
+from mavquad.mavlink import identity
+from mavquad.mavlink.link import mavlink2 as m
+
+__all__ = ["DEFAULT_RATES_HZ", "BUILDERS", "Streams", "build"]
+
+Msg = m.MAVLink_message
+Builder = Callable[[m.MAVLink, Autopilot], Msg]
+
+VERSION = (0, 1, 0)
+FIRMWARE_TYPE_ALPHA = 64
+
+
+def _ms(ap: Autopilot) -> int:
+    return int(ap.t_s * 1000) & 0xFFFFFFFF
+
+
+def _global(ap: Autopilot) -> tuple[int, int, int, int]:
+    """lat, lon (degE7), alt AMSL and relative altitude (mm)."""
+    x = ap.x
+    lat, lon = ap.home.to_global(x[0], x[1])
+    return round(lat * 1e7), round(lon * 1e7), round((ap.home.alt_m - x[2]) * 1000), round(-x[2] * 1000)
+
+
+def _heading_cdeg(yaw: float) -> int:
+    return round(math.degrees(yaw) % 360.0 * 100) % 36000
+
+
+def _quaternion(phi: float, the: float, psi: float) -> list[float]:
+    """ZYX Euler -> [w, x, y, z], body FRD to NED."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(the / 2), math.sin(the / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+
+
+def heartbeat(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    return enc.heartbeat_encode(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, identity.base_mode(ap),
+                                identity.custom_mode(ap.mode), identity.system_status(ap))
+
+
+def sys_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    b = ap.battery
+    return enc.sys_status_encode(identity.SENSORS, identity.SENSORS, identity.sensor_health(ap), 100,
+                                 round(b.voltage_v * 1000), round(b.current_a * 100), round(b.remaining * 100),
+                                 0, 0, 0, 0, 0, 0)
+
+
+def attitude(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    x = ap.x
+    return enc.attitude_encode(_ms(ap), x[3], x[4], math.remainder(x[5], 2 * math.pi), x[9], x[10], x[11])
+
+
+def attitude_quaternion(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    x = ap.x
+    return enc.attitude_quaternion_encode(_ms(ap), *_quaternion(x[3], x[4], x[5]), x[9], x[10], x[11])
+
+
+def local_position_ned(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    x = ap.x
+    return enc.local_position_ned_encode(_ms(ap), x[0], x[1], x[2], x[6], x[7], x[8])
+
+
+def global_position_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    x = ap.x
+    lat, lon, alt, rel = _global(ap)
+    return enc.global_position_int_encode(_ms(ap), lat, lon, alt, rel, round(x[6] * 100), round(x[7] * 100),
+                                          round(x[8] * 100), _heading_cdeg(x[5]))
+
+
+def gps_raw_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    x = ap.x
+    lat, lon, alt, _ = _global(ap)
+    ground = math.hypot(x[6], x[7])
+    cog = _heading_cdeg(math.atan2(x[7], x[6])) if ground > 0.1 else 65535
+    return enc.gps_raw_int_encode(int(ap.t_s * 1e6), m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120,
+                                  round(ground * 100), cog, 12)
+
+
+_LANDED = {Landed.ON_GROUND: m.MAV_LANDED_STATE_ON_GROUND, Landed.IN_AIR: m.MAV_LANDED_STATE_IN_AIR,
+           Landed.TAKEOFF: m.MAV_LANDED_STATE_TAKEOFF, Landed.LANDING: m.MAV_LANDED_STATE_LANDING}
+
+
+def extended_sys_state(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    return enc.extended_sys_state_encode(m.MAV_VTOL_STATE_UNDEFINED, _LANDED[ap.landed])
+
+
+def battery_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    b = ap.battery
+    cells = b.params.cells
+    cell_mv = round(b.voltage_v / cells * 1000)
+    voltages = [cell_mv] * cells + [65535] * (10 - cells)
+    return enc.battery_status_encode(0, m.MAV_BATTERY_FUNCTION_ALL, m.MAV_BATTERY_TYPE_LION, 32767, voltages,
+                                     round(b.current_a * 100), round(b.consumed_mah), -1, round(b.remaining * 100))
+
+
+def home_position(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    h = ap.home
+    return enc.home_position_encode(round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_m * 1000),
+                                    0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+
+def vfr_hud(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    x = ap.x
+    ground = math.hypot(x[6], x[7])
+    w_max = ap.controller.mixer.w2_max
+    throttle = round(100 * float(np.mean(ap.flight.w**2)) / w_max) if w_max > 0 else 0
+    return enc.vfr_hud_encode(ground, ground, _heading_cdeg(x[5]) // 100, min(100, throttle),
+                              ap.home.alt_m - x[2], -x[8])
+
+
+def mission_current(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    return enc.mission_current_encode(ap.mission_current, len(ap.mission), ap.mission_state.value,
+                                      1 if ap.mode is Mode.MISSION else 0)
+
+
+def autopilot_version(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    major, minor, patch = VERSION
+    sw = major << 24 | minor << 16 | patch << 8 | FIRMWARE_TYPE_ALPHA
+    return enc.autopilot_version_encode(identity.CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                        0x6D61767175616400 | enc.srcSystem)
+
+
+BUILDERS: dict[int, Builder] = {
+    m.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
+    m.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
+    m.MAVLINK_MSG_ID_ATTITUDE: attitude,
+    m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
+    m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
+    m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
+    m.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
+    m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
+    m.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
+    m.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+    m.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
+    m.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
+    m.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+}
+
+# Hz on simulation time; between PX4's "normal" (GCS) and "onboard" (API) link rates
+DEFAULT_RATES_HZ: dict[int, float] = {
+    m.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    m.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    m.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    m.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    m.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    m.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+}
+
+
+def build(msg_id: int, enc: m.MAVLink, ap: Autopilot) -> Msg:
+    return BUILDERS[msg_id](enc, ap)
+
+
+@dataclass
+class _Stream:
+    interval_s: float  # <= 0: off
+    due_s: float = 0.0
+
+
+class Streams:
+    """Which messages stream at what interval; ``due(t)`` yields those to send now."""
+
+    def __init__(self) -> None:
+        self._streams = {mid: _Stream(1.0 / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
+
+    def due(self, t_s: float) -> list[int]:
+        out = []
+        for mid, s in self._streams.items():
+            if s.interval_s > 0 and t_s >= s.due_s:
+                out.append(mid)
+                nxt = s.due_s + s.interval_s
+                s.due_s = nxt if nxt > t_s else t_s + s.interval_s  # no burst after a jump
+        return out
+
+    def set_interval(self, msg_id: int, interval_us: float, t_s: float) -> bool:
+        """SET_MESSAGE_INTERVAL semantics: 0 default, -1 off, > 0 microseconds; False if not streamable."""
+        if msg_id not in BUILDERS or msg_id == m.MAVLINK_MSG_ID_HEARTBEAT:
+            return False
+        if interval_us == 0:
+            hz = DEFAULT_RATES_HZ.get(msg_id, 0.0)
+            interval = 1.0 / hz if hz > 0 else -1.0
+        elif interval_us < 0:
+            interval = -1.0
+        else:
+            interval = interval_us * 1e-6
+        self._streams[msg_id] = _Stream(interval, t_s)
+        return True
+
+    def interval_us(self, msg_id: int) -> int:
+        s = self._streams.get(msg_id)
+        return -1 if s is None or s.interval_s <= 0 else round(s.interval_s * 1e6)
