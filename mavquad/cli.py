@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from mavquad import vehicle_cli
+from mavquad import demo, vehicle_cli
 from mavquad.params import ParamsError
 
 __all__ = ["main"]
@@ -67,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_paper(sub)
     vehicle_cli.add_parser(sub)
+    demo.add_parser(sub)
     return parser
 
 

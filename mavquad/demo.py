@@ -1,0 +1,86 @@
+"""``mavquad demo``: start a vehicle, fly the paper's mission with gcs_scripts/fly_mission.py, plot it.
+
+The ground-station side runs as the scripts a user would run, in their own processes, over
+loopback UDP on a free port; the vehicle is stopped at the end whatever happened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+__all__ = ["add_parser", "gcs_scripts_dir", "run_demo"]
+
+
+def gcs_scripts_dir() -> Path:
+    """gcs_scripts/ as installed (mavquad/_gcs_scripts) or beside the source tree."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "_gcs_scripts", here.parent / "gcs_scripts"):
+        if (candidate / "fly_mission.py").exists():
+            return candidate
+    raise FileNotFoundError(f"gcs_scripts not found beside {here}")
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("demo", help="start a vehicle and fly the paper's mission with the MAVSDK script")
+    p.add_argument("--out", type=Path, default=Path("mavquad-out/demo"), help="folder for the CSV, PNGs, tlog")
+    p.add_argument("--model", choices=("simple", "full"), default="full")
+    p.add_argument("--params", default="rtb_quadrotor", help="vehicle file or name")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated time per wall time (default 1)")
+    p.add_argument("--mission", type=Path, help="fly this .plan/WPL file (relocated to home) instead")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_demo)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    if not args.speedup > 0:
+        print("mavquad demo: --speedup must be positive", file=sys.stderr)
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    scripts = gcs_scripts_dir()
+    port = free_udp_port()
+    vehicle = subprocess.Popen(
+        [sys.executable, "-m", "mavquad", "sim", "--port", "0", "--out", f"127.0.0.1:{port}", "--model", args.model,
+         "--params", str(args.params), "--speedup", str(args.speedup), "--tlog", str(out / "flight.tlog")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        fly = [sys.executable, str(scripts / "fly_mission.py"), "--url", f"udpin://127.0.0.1:{port}",
+               "--log", str(out / "telemetry.csv"), "--summary", str(out / "summary.json"),
+               "--save-mission", str(out / "mission.plan"), "--timeout", "20",
+               "--rate", str(min(50.0, 10.0 * args.speedup))]  # about 10 rows per simulated second
+        if args.mission is not None:
+            fly += ["--mission", str(args.mission), "--relocate"]
+        if args.quiet:
+            fly.append("--quiet")
+        print(f"mavquad demo: vehicle ({args.model} model, speedup {args.speedup:g}) -> udp 127.0.0.1:{port}; "
+              f"flying with {scripts / 'fly_mission.py'}", flush=True)
+        rc = subprocess.call(fly)
+        if (out / "telemetry.csv").exists() and (out / "mission.plan").exists():
+            subprocess.call([sys.executable, str(scripts / "plot_flight.py"), str(out / "telemetry.csv"),
+                             "--mission", str(out / "mission.plan"), "--out", str(out / "flight"),
+                             "--title", f"paper mission, {args.model} model"])
+    finally:
+        vehicle.terminate()
+        try:
+            vehicle.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            vehicle.kill()
+            vehicle.wait()
+    if (out / "summary.json").exists():
+        s = json.loads((out / "summary.json").read_text())
+        reached = sum(w["reached"] for w in s["waypoints"])
+        print(f"mavquad demo: {reached}/{len(s['waypoints'])} waypoints reached, final heading "
+              f"{s['final_heading_deg']:.1f} deg, flight time {s['flight_time_s']:.1f} s; results in {out}")
+    return rc
+
