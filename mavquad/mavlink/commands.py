@@ -183,7 +183,7 @@ def set_message_interval(srv: VehicleServer, c: Command) -> Result:
 
 def get_message_interval(srv: VehicleServer, c: Command) -> Result:
     msg_id = int(c.p[0]) if _finite(c.p[0]) else -1
-    srv.send(srv.link.encoder.message_interval_encode(msg_id, srv.streams.interval_us(msg_id)))
+    srv.send_after_ack(srv.link.encoder.message_interval_encode(msg_id, srv.streams.interval_us(msg_id)))
     return m.MAV_RESULT_ACCEPTED, ""
 
 

@@ -56,6 +56,7 @@ class VehicleServer:
         self._hb_wall = -math.inf
         self._state = (ap.armed, ap.mode)
         self._text_id = 0
+        self._deferred: list[m.MAVLink_message] = []
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: m.MAVLink_message, to: Address | None = None) -> None:
@@ -65,8 +66,17 @@ class VehicleServer:
         """Send message ``msg_id`` now (REQUEST_MESSAGE); False if the vehicle cannot produce it."""
         if msg_id not in telemetry.BUILDERS:
             return False
-        self.send(telemetry.build(msg_id, self.link.encoder, self.ap))
+        self.send_after_ack(telemetry.build(msg_id, self.link.encoder, self.ap))
         return True
+
+    def send_after_ack(self, msg: m.MAVLink_message) -> None:
+        """Queue ``msg`` to follow the COMMAND_ACK being prepared."""
+        self._deferred.append(msg)
+
+    def _flush_deferred(self) -> None:
+        """Messages a command asked for go out after its ACK (any order works for MAVSDK; this suits all)."""
+        while self._deferred:
+            self.send(self._deferred.pop(0))
 
     def statustext(self, text: str, severity: str = "info") -> None:
         """STATUSTEXT, split into 50-character chunks with an id when longer."""
@@ -111,6 +121,7 @@ class VehicleServer:
         result, reason = commands.handle(self, cmd)
         self.send(self.link.encoder.command_ack_encode(cmd.command, result, 0, 0, msg.get_srcSystem(),
                                                        msg.get_srcComponent()), addr)
+        self._flush_deferred()
         if reason:
             self.statustext(reason, "warning" if result != m.MAV_RESULT_ACCEPTED else "info")
         self._after_change()

@@ -1,0 +1,118 @@
+"""Test harness: free ports, the vehicle as a real process or an in-process server, pymavlink clients.
+
+Every wait has a timeout; every process and thread started is stopped by its context manager.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from mavquad.autopilot.vehicle import Autopilot  # noqa: E402
+from mavquad.clock import Clock, PacedClock  # noqa: E402
+from mavquad.mavlink.link import MavLink  # noqa: E402
+from mavquad.mavlink.server import VehicleServer  # noqa: E402
+from mavquad.params import load_controller, load_vehicle  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+GCS = ROOT / "gcs_scripts"
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 10.0,
+                    timeout_s: float = 30.0) -> Iterator[tuple[subprocess.Popen[str], int, int]]:
+    """``mavquad sim`` sending to ``gcs_port``; yields (process, its own port, gcs_port)."""
+    gcs_port = gcs_port or free_udp_port()
+    cmd = [sys.executable, "-m", "mavquad", "sim", "--port", "0", "--out", f"127.0.0.1:{gcs_port}",
+           "--speedup", str(speedup), *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()  # the start line names the bound port
+        match = re.search(r"udp [\d.]+:(\d+)", line)
+        assert match, f"vehicle did not start: {line}{proc.stdout.read() if proc.poll() is not None else ''}"
+        yield proc, int(match.group(1)), gcs_port
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+class InProcessVehicle:
+    """A VehicleServer on real loopback sockets, run by a background thread."""
+
+    def __init__(self, clock: Clock | None = None, model: str = "full", **link_kw: object) -> None:
+        self.gcs_port = free_udp_port()
+        self.ap = Autopilot(load_vehicle("rtb_quadrotor"), _controller(), model)
+        self.link = MavLink(0, [("127.0.0.1", self.gcs_port)], **link_kw)  # type: ignore[arg-type]
+        self.clock = clock or PacedClock(20.0)
+        self.server = VehicleServer(self.ap, self.link, self.clock)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.server.serve, args=(self._stop.is_set,), daemon=True)
+
+    def __enter__(self) -> InProcessVehicle:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+        self.link.close()
+        assert not self._thread.is_alive(), "vehicle thread did not stop"
+
+
+def _controller():  # noqa: ANN202
+    import dataclasses
+
+    return dataclasses.replace(load_controller("paper_pd"), rate_hz=250.0)
+
+
+def gcs(port: int) -> mavutil.mavfile:
+    """A pymavlink ground station listening on ``port`` (the vehicle sends there first)."""
+    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250, source_component=190,
+                                      dialect="common")
+
+
+def wait_for(conn: mavutil.mavfile, kind: str | list[str], timeout_s: float = 5.0,
+             cond: Callable[[object], bool] | None = None) -> object:
+    """The next message of ``kind`` satisfying ``cond``; AssertionError after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        msg = conn.recv_match(type=kind, blocking=True, timeout=max(0.01, end - time.monotonic()))
+        if msg is not None and (cond is None or cond(msg)):
+            return msg
+    raise AssertionError(f"no {kind} within {timeout_s} s")
+
+
+def connect(conn: mavutil.mavfile, timeout_s: float = 5.0) -> None:
+    """Wait for the vehicle's heartbeat so that replies have somewhere to go."""
+    wait_for(conn, "HEARTBEAT", timeout_s)
+    conn.target_system, conn.target_component = 1, 1
+
+
+def command(conn: mavutil.mavfile, cmd: int, *params: float, timeout_s: float = 3.0) -> int:
+    """COMMAND_LONG and its ACK's result."""
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(1, 1, cmd, 0, *p)
+    ack = wait_for(conn, "COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
+    return int(ack.result)  # type: ignore[attr-defined]
