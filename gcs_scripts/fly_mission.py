@@ -247,7 +247,8 @@ def report(summary: dict) -> str:
         state = "reached" if w["reached"] else "NOT reached"
         lines.append(f"  item {w['seq']} {w['command']:<13} {state:<11} closest {w['closest_m']:.2f} m "
                      f"(acceptance {w['radius_m']:.2f} m)")
-    lines.append(f"  final heading {summary['final_heading_deg']:.1f} deg; flight time {summary['flight_time_s']:.1f} s "
+    lines.append(f"  final heading {summary['final_heading_deg']:.1f} deg; "
+                 f"flight time {summary['flight_time_s']:.1f} s "
                  f"(vehicle clock), {summary['wall_time_s']:.1f} s wall")
     return "\n".join(lines)
 

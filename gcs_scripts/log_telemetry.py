@@ -71,8 +71,9 @@ class TelemetryLogger:
         bat, mode, armed, landed = await t.battery(), await t.flight_mode(), await t.armed(), await t.landed_state()
         progress = await self.mission.mission_progress()
         self.last_landed = landed
-        row = [time.monotonic() - self._t0, att.timestamp_us * 1e-6, pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m,
-               pos.relative_altitude_m, pv.position.north_m, pv.position.east_m, pv.position.down_m,
+        row = [time.monotonic() - self._t0, att.timestamp_us * 1e-6, pos.latitude_deg, pos.longitude_deg,
+               pos.absolute_altitude_m, pos.relative_altitude_m,
+               pv.position.north_m, pv.position.east_m, pv.position.down_m,
                pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s,
                att.roll_deg, att.pitch_deg, att.yaw_deg, q.w, q.x, q.y, q.z,
                bat.voltage_v, bat.remaining_percent, mode.name, int(armed), landed.name,

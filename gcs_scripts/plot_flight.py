@@ -18,10 +18,17 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mission_files import FRAME_GLOBAL, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionFileError, global_to_local  # noqa: E402
-from mission_files import read_mission  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from mission_files import (
+    FRAME_GLOBAL,
+    NAV_LAND,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    MissionFileError,
+    global_to_local,
+    read_mission,
+)
 
 
 def read_log(path: Path) -> dict[str, list[float]]:

@@ -58,7 +58,7 @@ def write_csv(path: Path, r: SimResult) -> None:
         w.writerows([f"{v:.6g}" for v in row] for row in data)
 
 
-def _figure():  # noqa: ANN202 - matplotlib types
+def _figure():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -97,7 +97,7 @@ def plot_states(path: Path, runs: Sequence[tuple[str, SimResult]], title: str) -
     fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
     names = ["North x (m)", "East y (m)", "Up z (m)", "heading ψ (deg)"]
     ref_run = runs[0][1]
-    refs = list((ref_run.ref_pos_ned * _NEU).T) + [np.degrees(ref_run.ref_yaw)]
+    refs = [*list((ref_run.ref_pos_ned * _NEU).T), np.degrees(ref_run.ref_yaw)]
     for k, ax in enumerate(axes):
         ax.plot(ref_run.t, refs[k], "k--", lw=1, label="reference")
         for label, r in runs:
@@ -137,8 +137,8 @@ def write_figures(out: Path, results: dict[str, SimResult]) -> list[Path]:
 
 def write_summary(path: Path, summaries: Sequence[RunSummary]) -> str:
     """A Markdown table of the runs; written to ``path`` and returned."""
-    lines = ["| run | outcome | end (s) | RMS error (m) | max error (m) | final distance to (0,0,0) (m) | final heading (deg) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| run | outcome | end (s) | RMS error (m) | max error (m) | final distance to (0,0,0) (m) "
+             "| final heading (deg) |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {s.name} | {s.outcome} | {s.end_time_s:.2f} | {s.rms_error_m:.3f} | {s.max_error_m:.3f} | "
               f"{s.final_error_m:.3f} | {s.final_heading_deg:.1f} |" for s in summaries]
     text = "\n".join(lines) + "\n"

@@ -30,11 +30,11 @@ FloatArray = npt.NDArray[np.float64]
 __all__ = [
     "ATT",
     "EULER",
-    "FloatArray",
     "N_STATES",
     "POS",
     "RATE",
     "VEL",
+    "FloatArray",
     "from_rtb",
     "hover_state",
     "to_paper_frame",

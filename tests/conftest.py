@@ -26,5 +26,5 @@ def paper_vehicle() -> VehicleParams:
 
 
 @pytest.fixture(params=["simple", "full"])
-def any_model(request: pytest.FixtureRequest, rtb_vehicle: VehicleParams):  # noqa: ANN201
+def any_model(request: pytest.FixtureRequest, rtb_vehicle: VehicleParams):
     return build_model(request.param, rtb_vehicle, ModelOptions())

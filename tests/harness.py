@@ -17,13 +17,13 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from mavquad.autopilot.vehicle import Autopilot  # noqa: E402
-from mavquad.clock import Clock, PacedClock  # noqa: E402
-from mavquad.mavlink.link import MavLink  # noqa: E402
-from mavquad.mavlink.server import VehicleServer  # noqa: E402
-from mavquad.params import load_controller, load_vehicle  # noqa: E402
+from mavquad.autopilot.vehicle import Autopilot
+from mavquad.clock import Clock, PacedClock
+from mavquad.mavlink.link import MavLink
+from mavquad.mavlink.server import VehicleServer
+from mavquad.params import load_controller, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 GCS = ROOT / "gcs_scripts"
@@ -81,7 +81,7 @@ class InProcessVehicle:
         assert not self._thread.is_alive(), "vehicle thread did not stop"
 
 
-def _controller():  # noqa: ANN202
+def _controller():
     import dataclasses
 
     return dataclasses.replace(load_controller("paper_pd"), rate_hz=250.0)

@@ -50,7 +50,7 @@ def test_mixer_clips_rotor_speed(rtb_vehicle):
     np.testing.assert_array_equal(np.sign(w), mixer.spins)
 
 
-def _paper_pd(vehicle, **gains):  # noqa: ANN001, ANN003, ANN202
+def _paper_pd(vehicle, **gains):
     params = load_controller("paper_pd")
     params = dataclasses.replace(params, paper_pd=dataclasses.replace(params.paper_pd, **gains))
     return build_controller(params, vehicle)

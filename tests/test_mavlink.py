@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import random
 import struct
@@ -20,7 +21,7 @@ HOME = (47.397742, 8.545594, 488.0)
 
 
 @pytest.fixture
-def vehicle():  # noqa: ANN201
+def vehicle():
     with InProcessVehicle() as v:
         conn = gcs(v.gcs_port)
         connect(conn)
@@ -29,7 +30,7 @@ def vehicle():  # noqa: ANN201
 
 
 def test_identity_and_all_streams(vehicle):
-    v, conn = vehicle
+    _v, conn = vehicle
     hb = wait_for(conn, "HEARTBEAT")
     assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
     assert (hb.type, hb.autopilot) == (m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4)
@@ -64,7 +65,7 @@ def test_unknown_command_unsupported_and_bad_params_denied(vehicle):
 
 
 def test_arm_takeoff_refuse_disarm_in_air_then_land_and_auto_disarm(vehicle):
-    v, conn = vehicle
+    _v, conn = vehicle
     assert command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1) == m.MAV_RESULT_ACCEPTED
     wait_for(conn, "HEARTBEAT", cond=lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
     assert command(conn, m.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == m.MAV_RESULT_ACCEPTED  # NaN: MIS_TAKEOFF_ALT
@@ -93,7 +94,7 @@ def test_set_message_interval_changes_rate_on_sim_time(vehicle):
     _, conn = vehicle
     assert command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_ATTITUDE, 10_000) == m.MAV_RESULT_ACCEPTED
     stamps = [wait_for(conn, "ATTITUDE").time_boot_ms for _ in range(30)]
-    gaps = sorted(b - a for a, b in zip(stamps, stamps[1:]))
+    gaps = sorted(b - a for a, b in itertools.pairwise(stamps))
     assert 8 <= gaps[len(gaps) // 2] <= 12  # median 10 ms of simulated time: 100 Hz
     assert command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_VFR_HUD, -1) == m.MAV_RESULT_ACCEPTED
     conn.recv_match(type="VFR_HUD", blocking=True, timeout=0.3)  # one may be in flight
@@ -114,7 +115,7 @@ def _item(seq: int, n_m: float, e_m: float, up_m: float, command: int = m.MAV_CM
     return fields
 
 
-def upload(conn, items: list[dict], mission_type: int = 0, stop_after: int | None = None) -> object:  # noqa: ANN001
+def upload(conn, items: list[dict], mission_type: int = 0, stop_after: int | None = None) -> object:
     """Drive an upload as a GCS does; returns the final MISSION_ACK (or None if we stop answering)."""
     conn.mav.mission_count_send(1, 1, len(items), mission_type)
     sent = 0
@@ -128,7 +129,7 @@ def upload(conn, items: list[dict], mission_type: int = 0, stop_after: int | Non
         sent += 1
 
 
-def download(conn) -> list:  # noqa: ANN001
+def download(conn) -> list:
     conn.mav.mission_request_list_send(1, 1, 0)
     count = wait_for(conn, "MISSION_COUNT").count
     items = []

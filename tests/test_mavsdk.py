@@ -24,8 +24,8 @@ pytestmark = pytest.mark.timeout(120)
 HOME_LAT, HOME_LON = 47.397742, 8.545594
 
 
-async def _until(agen, cond, timeout_s: float):  # noqa: ANN001, ANN202
-    async def run():  # noqa: ANN202
+async def _until(agen, cond, timeout_s: float):
+    async def run():
         async for value in agen:
             if cond(value):
                 return value
@@ -47,7 +47,7 @@ def _waypoint(n: float, e: float, alt: float, yaw: float, speed: float = math.na
     return item
 
 
-async def _session(port: int, body) -> None:  # noqa: ANN001
+async def _session(port: int, body) -> None:
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as mavsdk:
         await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
@@ -58,7 +58,7 @@ async def _session(port: int, body) -> None:  # noqa: ANN001
 
 def test_connect_health_telemetry_info_params():
     with vehicle_process(speedup=5) as (_, _, port):
-        async def body(drone) -> None:  # noqa: ANN001
+        async def body(drone) -> None:
             t0 = time.monotonic()
             tel, info, param = TelemetryAsync(drone), InfoAsync(drone), ParamAsync(drone)
             assert await _until(tel.subscribe_health_all_ok(), bool, 10)
@@ -90,7 +90,7 @@ def test_connect_health_telemetry_info_params():
 
 def test_mission_upload_download_fly_rtl_and_land():
     with vehicle_process(speedup=10) as (_, _, port):
-        async def body(drone) -> None:  # noqa: ANN001
+        async def body(drone) -> None:
             tel, action, mission = TelemetryAsync(drone), ActionAsync(drone), MissionAsync(drone)
             assert await _until(tel.subscribe_health_all_ok(), bool, 10)
             plan = MissionPlan([_waypoint(0, 0, 3, 0, speed=3.0), _waypoint(6, 0, 3, 90), _waypoint(6, 6, 4, 180)])
@@ -128,7 +128,7 @@ def test_mission_upload_download_fly_rtl_and_land():
 
 def test_takeoff_goto_hold_land():
     with vehicle_process(speedup=10) as (_, _, port):
-        async def body(drone) -> None:  # noqa: ANN001
+        async def body(drone) -> None:
             tel, action = TelemetryAsync(drone), ActionAsync(drone)
             assert await _until(tel.subscribe_health_all_ok(), bool, 10)
             await action.set_takeoff_altitude(4.0)

@@ -20,7 +20,7 @@ from .conftest import with_frame
 VECTORS = json.loads((Path(__file__).parent / "data" / "rtb_vectors.json").read_text())
 
 
-def _vehicle_for(base, overrides):  # noqa: ANN001, ANN202
+def _vehicle_for(base, overrides):
     v = base
     if "J" in overrides:
         v = dataclasses.replace(v, inertia_kg_m2=tuple(overrides["J"]))
@@ -125,7 +125,7 @@ def test_flapping_damps_the_drag_driven_yaw(rtb_vehicle):
     assert 0 < xf[11] < 0.9 * xn[11]
 
 
-def _mirror_state(x):  # noqa: ANN001, ANN202
+def _mirror_state(x):
     """Reflection y -> -y: y, vy, roll, yaw, p, r change sign."""
     return x * np.array([1, -1, 1, -1, 1, -1, 1, -1, 1, -1, 1, -1.0])
 
@@ -151,7 +151,7 @@ def test_angular_momentum_and_energy_conserved_without_torques(rtb_vehicle):
     x = hover_state((0, 0, -1000))
     x[9:12] = [0.3, 1.1, -0.7]
 
-    def invariants(s):  # noqa: ANN001, ANN202
+    def invariants(s):
         phi, the, psi = s[3:6]
         rz = np.array([[math.cos(psi), -math.sin(psi), 0], [math.sin(psi), math.cos(psi), 0], [0, 0, 1]])
         ry = np.array([[math.cos(the), 0, math.sin(the)], [0, 1, 0], [-math.sin(the), 0, math.cos(the)]])
@@ -204,7 +204,7 @@ def test_model2_reduces_to_model1_with_its_extra_physics_off(rtb_vehicle):
     np.testing.assert_allclose(m2.derivative(roll_only, w_roll), m1.derivative(roll_only, w_roll),
                                rtol=1e-12, atol=1e-12)
 
-    def gap(scale, rotors):  # noqa: ANN001, ANN202
+    def gap(scale, rotors):
         x = level.copy()
         x[3:5] = scale * np.array([0.3, -0.2])
         x[9:12] = scale * np.array([0.5, 0.4, -0.6])

@@ -61,7 +61,7 @@ def test_bad_controller_kind_rejected(tmp_path: Path):
     text = (params_dir() / "controllers" / "paper_pd.toml").read_text().replace('mixer = "exact"', 'mixer = "magic"')
     bad = tmp_path / "c.toml"
     bad.write_text(text)
-    with pytest.raises(ParamsError, match="controller.mixer: must be one of"):
+    with pytest.raises(ParamsError, match=r"controller\.mixer: must be one of"):
         load_controller(bad)
 
 

@@ -18,8 +18,8 @@ from typing import Protocol
 
 import numpy as np
 
-from mavquad.control.mixer import Mixer, build_mixer
 from mavquad.control import kernels as ck
+from mavquad.control.mixer import Mixer, build_mixer
 from mavquad.control.reference import Setpoint
 from mavquad.params import CascadeGains, ControllerParams, PaperPDGains, VehicleParams
 from mavquad.state import FloatArray

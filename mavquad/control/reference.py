@@ -9,6 +9,7 @@ its heading as a compass heading; docs/paper-reproduction.md says why and gives 
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -47,14 +48,14 @@ class WaypointReference:
         if self.profile not in ("minjerk", "step"):
             raise ValueError(f"profile must be 'minjerk' or 'step', got {self.profile!r}")
         times = [k[0] for k in self.knots]
-        if not times or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        if not times or any(b <= a for a, b in itertools.pairwise(times)):
             raise ValueError("knot times must be strictly increasing")
 
     def __call__(self, t: float) -> Setpoint:
         knots = self.knots
         if t <= knots[0][0]:
             return Setpoint(knots[0][1], yaw_rad=knots[0][2])
-        for (t0, p0, y0), (t1, p1, y1) in zip(knots, knots[1:], strict=False):
+        for (t0, p0, y0), (t1, p1, y1) in itertools.pairwise(knots):
             if t < t1:
                 if self.profile == "step":
                     return Setpoint(p1, yaw_rad=y1)

@@ -10,6 +10,7 @@ packed once and sent to every peer.
 
 from __future__ import annotations
 
+import contextlib
 import select
 import socket
 import struct
@@ -151,10 +152,8 @@ class MavLink:
 
     def wait(self, timeout_s: float) -> None:
         """Block until a datagram arrives or ``timeout_s`` passes."""
-        try:
+        with contextlib.suppress(OSError, ValueError):  # closed under us (shutdown)
             select.select([self.sock], [], [], timeout_s)
-        except (OSError, ValueError):  # closed under us (shutdown)
-            pass
 
     def close(self) -> None:
         self.sock.close()

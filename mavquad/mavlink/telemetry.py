@@ -17,7 +17,7 @@ from mavquad.autopilot.vehicle import Autopilot, Landed, Mode
 from mavquad.mavlink import identity
 from mavquad.mavlink.link import mavlink2 as m
 
-__all__ = ["DEFAULT_RATES_HZ", "BUILDERS", "Streams", "build"]
+__all__ = ["BUILDERS", "DEFAULT_RATES_HZ", "Streams", "build"]
 
 Msg = m.MAVLink_message
 Builder = Callable[[m.MAVLink, Autopilot], Msg]
