@@ -1,0 +1,44 @@
+"""mavquad: a simulated quadrotor (the paper's two models) that speaks MAVLink 2.
+
+The numerical API lives here; it imports no networking (the MAVLink layer is ``mavquad.mavlink``
+and is loaded only by ``mavquad sim``).
+"""
+
+from mavquad.control.controllers import Cascade, PaperPD, build_controller
+from mavquad.control.mixer import Mixer, build_mixer
+from mavquad.control.reference import Setpoint, WaypointReference, paper_reference
+from mavquad.models import Model, ModelOptions, build_model
+from mavquad.params import ControllerParams, ParamsError, VehicleParams, load_controller, load_vehicle
+from mavquad.simulate import ContactLimits, EndReason, Flight, SimResult, simulate
+from mavquad.state import from_rtb, hover_state, to_paper_frame, to_rtb
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Cascade",
+    "ContactLimits",
+    "ControllerParams",
+    "EndReason",
+    "Flight",
+    "Mixer",
+    "Model",
+    "ModelOptions",
+    "PaperPD",
+    "ParamsError",
+    "Setpoint",
+    "SimResult",
+    "VehicleParams",
+    "WaypointReference",
+    "__version__",
+    "build_controller",
+    "build_mixer",
+    "build_model",
+    "from_rtb",
+    "hover_state",
+    "load_controller",
+    "load_vehicle",
+    "paper_reference",
+    "simulate",
+    "to_paper_frame",
+    "to_rtb",
+]
