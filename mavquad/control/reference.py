@@ -55,17 +55,19 @@ class WaypointReference:
         knots = self.knots
         if t <= knots[0][0]:
             return Setpoint(knots[0][1], yaw_rad=knots[0][2])
-        for (t0, p0, y0), (t1, p1, y1) in itertools.pairwise(knots):
+        for k in range(1, len(knots)):
+            t1, p1, y1 = knots[k]
             if t < t1:
                 if self.profile == "step":
                     return Setpoint(p1, yaw_rad=y1)
+                t0, p0, y0 = knots[k - 1]
                 span = t1 - t0
                 s = (t - t0) / span
-                blend = s**3 * (10 - 15 * s + 6 * s * s)
-                rate = 30 * s * s * (1 - s) ** 2 / span
-                pos = tuple(a + (b - a) * blend for a, b in zip(p0, p1, strict=True))
-                vel = tuple((b - a) * rate for a, b in zip(p0, p1, strict=True))
-                return Setpoint(pos, vel, y0 + (y1 - y0) * blend, (y1 - y0) * rate)  # type: ignore[arg-type]
+                blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+                rate = 30.0 * s * s * (1.0 - s) * (1.0 - s) / span
+                d0, d1, d2 = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+                return Setpoint((p0[0] + d0 * blend, p0[1] + d1 * blend, p0[2] + d2 * blend),
+                                (d0 * rate, d1 * rate, d2 * rate), y0 + (y1 - y0) * blend, (y1 - y0) * rate)
         return Setpoint(knots[-1][1], yaw_rad=knots[-1][2])
 
     @property

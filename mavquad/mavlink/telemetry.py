@@ -155,7 +155,7 @@ BUILDERS: dict[int, Builder] = {
 
 # Hz on simulation time; between PX4's "normal" (GCS) and "onboard" (API) link rates
 DEFAULT_RATES_HZ: dict[int, float] = {
-    m.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    m.MAVLINK_MSG_ID_SYS_STATUS: 5.0,  # PX4 onboard rate: MAVSDK's health follows home within 0.2 s
     m.MAVLINK_MSG_ID_ATTITUDE: 20.0,
     m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
     m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
@@ -184,14 +184,18 @@ class Streams:
 
     def __init__(self) -> None:
         self._streams = {mid: _Stream(1.0 / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
+        self._next_s = 0.0  # earliest due time of any stream: one comparison per tick
 
     def due(self, t_s: float) -> list[int]:
+        if t_s < self._next_s:
+            return []
         out = []
         for mid, s in self._streams.items():
             if s.interval_s > 0 and t_s >= s.due_s:
                 out.append(mid)
                 nxt = s.due_s + s.interval_s
                 s.due_s = nxt if nxt > t_s else t_s + s.interval_s  # no burst after a jump
+        self._next_s = min((s.due_s for s in self._streams.values() if s.interval_s > 0), default=float("inf"))
         return out
 
     def set_interval(self, msg_id: int, interval_us: float, t_s: float) -> bool:
@@ -206,6 +210,7 @@ class Streams:
         else:
             interval = interval_us * 1e-6
         self._streams[msg_id] = _Stream(interval, t_s)
+        self._next_s = min(self._next_s, t_s)
         return True
 
     def interval_us(self, msg_id: int) -> int:
