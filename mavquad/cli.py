@@ -28,11 +28,11 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from mavquad.experiment import PAPER_DURATION_S, paper_runs, run, study_runs
-    from mavquad.report import summarize, write_csv, write_figures, write_summary
+    from mavquad.report import summarize, write_csv, write_figures, write_l2_isolation, write_summary
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    specs = paper_runs(args.controller, args.profile, args.mixer)
+    specs = paper_runs(args.controller, args.model2_controller, args.profile)
     if args.study:
         specs += study_runs(args.profile)
     results = {}
@@ -45,6 +45,8 @@ def _cmd_paper(args: argparse.Namespace) -> int:
             results[spec.name] = run(spec, progress)
         write_csv(out / f"{spec.name}.csv", results[spec.name])
     figs = write_figures(out, results)
+    if args.study:
+        figs.append(write_l2_isolation(out, results))
     table = write_summary(out / "summary.md", [summarize(name, r) for name, r in results.items()])
     print(table, end="")
     print(f"wrote {len(results)} CSV files, {len(figs)} figures and summary.md to {out}")
@@ -54,8 +56,9 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 def _add_paper(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("paper", help="reproduce the paper's section-3 experiment (CSV, PNG, summary)")
     p.add_argument("--out", type=Path, default=Path("mavquad-out/paper"), help="output folder")
-    p.add_argument("--controller", default="paper_pd", help="controller file or name (params/controllers)")
-    p.add_argument("--mixer", choices=("exact", "paper_eq3", "matlab_cm4"), help="override the mixer")
+    p.add_argument("--controller", default="paper_pd", help="Model 1's controller (params/controllers)")
+    p.add_argument("--model2-controller", default="sl_quadrotor_cascade",
+                   help="Model 2's controller (default: the toolbox's sl_quadrotor cascade)")
     p.add_argument("--profile", choices=("minjerk", "step"), default="minjerk", help="reference between waypoints")
     p.add_argument("--study", action="store_true", help="also the runs that isolate each finding's cause")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -55,29 +55,35 @@ def run(spec: RunSpec, progress: Callable[[float], None] | None = None) -> SimRe
                     dt_s=spec.dt_s, controller_rate_hz=rate, progress=progress)
 
 
-def paper_runs(controller: str = "paper_pd", profile: str = "minjerk", mixer: str | None = None) -> list[RunSpec]:
-    """The paper's four runs: Model 1 and Model 2 with arm l1 = 0.315 m and l2 = 1 m."""
+def paper_runs(controller1: str = "paper_pd", controller2: str = "sl_quadrotor_cascade",
+               profile: str = "minjerk") -> list[RunSpec]:
+    """The paper's four runs: Model 1 and Model 2 with arm l1 = 0.315 m and l2 = 1 m.
+
+    By default each model flies with the controller the paper would have used: Model 1 with the
+    paper's PD, Model 2 inside the toolbox's sl_quadrotor (its cascade and Control Mixer 4).
+    """
     return [
-        RunSpec(name=f"model{n}_{arm}", model=m, vehicle=f"paper_{arm}", controller=controller,
-                mixer=mixer, layout=None if m == "simple" else "plus", profile=profile)
-        for arm in ("l1", "l2") for n, m in ((1, "simple"), (2, "full"))
+        RunSpec(name=f"model{n}_{arm}", model=m, vehicle=f"paper_{arm}", controller=c,
+                layout=None if m == "simple" else "plus", profile=profile)
+        for arm in ("l1", "l2") for n, m, c in ((1, "simple", controller1), (2, "full", controller2))
     ]
 
 
 def study_runs(profile: str = "minjerk") -> list[RunSpec]:
-    """Runs that isolate what causes each of the paper's findings (Model 2, l1 and l2)."""
+    """Runs that isolate what causes each of the paper's findings (docs/paper-reproduction.md)."""
     specs: list[RunSpec] = []
     for arm in ("l1", "l2"):
         full = {"model": "full", "vehicle": f"paper_{arm}", "layout": "plus", "profile": profile}
         specs += [
+            RunSpec(name=f"m2_paper_pd_{arm}", controller="paper_pd", **full),
+            RunSpec(name=f"m2_paper_pd_noflap_{arm}", controller="paper_pd", options=ModelOptions(flapping=False),
+                    **full),
             RunSpec(name=f"m1_paper_eq3_{arm}", model="simple", vehicle=f"paper_{arm}", controller="paper_pd",
                     mixer="paper_eq3", profile=profile),
-            RunSpec(name=f"m2_paper_eq3_{arm}", controller="paper_pd", mixer="paper_eq3", **full),
-            RunSpec(name=f"m2_noflap_{arm}", controller="paper_pd", options=ModelOptions(flapping=False), **full),
-            RunSpec(name=f"m2_sl_cm4_{arm}", controller="sl_quadrotor_cascade", **full),
             RunSpec(name=f"m2_sl_cm4_noflap_{arm}", controller="sl_quadrotor_cascade",
                     options=ModelOptions(flapping=False), **full),
             RunSpec(name=f"m2_sl_exact_{arm}", controller="sl_quadrotor_cascade", mixer="exact", **full),
+            RunSpec(name=f"m2_sl_cm4_dt0.2ms_{arm}", controller="sl_quadrotor_cascade", dt_s=2e-4, **full),
             RunSpec(name=f"m2_rvc3_{arm}", controller="rvc3_cascade", **full),
         ]
     return specs

@@ -17,7 +17,7 @@ import numpy as np
 from mavquad.control.reference import PAPER_WAYPOINTS_NEU
 from mavquad.simulate import SimResult
 
-__all__ = ["RunSummary", "summarize", "write_csv", "write_figures", "write_summary"]
+__all__ = ["RunSummary", "summarize", "write_csv", "write_figures", "write_l2_isolation", "write_summary"]
 
 _NEU = np.array([1.0, 1.0, -1.0])
 
@@ -33,14 +33,17 @@ class RunSummary:
     max_error_m: float
     final_error_m: float
     final_heading_deg: float
+    rms_rate_rad_s: float  # RMS body angular rate: how smooth the flight is
 
 
 def summarize(name: str, r: SimResult) -> RunSummary:
     """Tracking error against the reference (3-D distance), outcome and final heading."""
     err = np.linalg.norm(r.x[:, :3] - r.ref_pos_ned, axis=1)
     goal = np.array(PAPER_WAYPOINTS_NEU[-1][0]) * _NEU
+    rate = np.linalg.norm(r.x[:, 9:12], axis=1)
     return RunSummary(name, r.end.value, r.end_time_s, float(np.sqrt(np.mean(err**2))), float(err.max()),
-                      float(np.linalg.norm(r.x[-1, :3] - goal)), math.degrees(r.x[-1, 5]))
+                      float(np.linalg.norm(r.x[-1, :3] - goal)), math.degrees(r.x[-1, 5]),
+                      float(np.sqrt(np.mean(rate**2))))
 
 
 def write_csv(path: Path, r: SimResult) -> None:
@@ -135,12 +138,40 @@ def write_figures(out: Path, results: dict[str, SimResult]) -> list[Path]:
     return paths
 
 
+def write_l2_isolation(out: Path, results: dict[str, SimResult]) -> Path:
+    """Model 2 in sl_quadrotor with l2: what makes it fail (altitude and rotor speeds against time)."""
+    plt = _figure()
+    runs = [("l2, 1 ms step, Control Mixer 4 (paper setup)", results["model2_l2"]),
+            ("l2, 0.2 ms step, Control Mixer 4", results["m2_sl_cm4_dt0.2ms_l2"]),
+            ("l2, 1 ms step, exact mixer", results["m2_sl_exact_l2"]),
+            ("l1, 1 ms step, Control Mixer 4", results["model2_l1"])]
+    fig, (ax_up, ax_w) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    ref = results["model2_l2"]
+    ax_up.plot(ref.t, -ref.ref_pos_ned[:, 2], "k--", lw=1, label="reference")
+    for label, r in runs:
+        ax_up.plot(r.t, -r.x[:, 2], lw=1.4, label=label)
+        ax_w.plot(r.t, np.abs(r.w[:, 0]), lw=0.8, label=label)
+    ax_up.set_ylabel("Up z (m)")
+    ax_w.set_ylabel("rotor N speed |ω| (rad/s)")
+    ax_w.set_xlabel("time (s)")
+    ax_w.set_ylim(0, 2500)
+    ax_up.legend(fontsize=8)
+    for ax in (ax_up, ax_w):
+        ax.grid(alpha=0.3)
+    fig.suptitle("Model 2 with the toolbox's sl_quadrotor controller: why arm l2 = 1 m fails")
+    fig.tight_layout()
+    path = out / "fig9_l2_isolation.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_summary(path: Path, summaries: Sequence[RunSummary]) -> str:
     """A Markdown table of the runs; written to ``path`` and returned."""
     lines = ["| run | outcome | end (s) | RMS error (m) | max error (m) | final distance to (0,0,0) (m) "
-             "| final heading (deg) |", "|---|---|---|---|---|---|---|"]
+             "| final heading (deg) | RMS body rate (rad/s) |", "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {s.name} | {s.outcome} | {s.end_time_s:.2f} | {s.rms_error_m:.3f} | {s.max_error_m:.3f} | "
-              f"{s.final_error_m:.3f} | {s.final_heading_deg:.1f} |" for s in summaries]
+              f"{s.final_error_m:.3f} | {s.final_heading_deg:.1f} | {s.rms_rate_rad_s:.3f} |" for s in summaries]
     text = "\n".join(lines) + "\n"
     path.write_text(text)
     return text

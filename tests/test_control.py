@@ -11,7 +11,7 @@ import pytest
 from mavquad.control.controllers import build_controller
 from mavquad.control.mixer import build_mixer
 from mavquad.control.reference import Setpoint, WaypointReference, paper_reference, wrap_pi
-from mavquad.experiment import paper_runs, run
+from mavquad.experiment import paper_runs, run, study_runs
 from mavquad.models import build_model
 from mavquad.params import load_controller
 from mavquad.simulate import EndReason, Flight, simulate
@@ -151,15 +151,38 @@ def test_paper_reference_passes_its_waypoints():
     assert ref(4.5).vel_ned[0] > 0  # moving between knots
 
 
-@pytest.mark.parametrize("spec", [s for s in paper_runs() if s.vehicle == "paper_l1"], ids=lambda s: s.name)
-def test_paper_flight_with_l1_ends_at_origin_heading_90(spec):
-    """Both models, arm l1: complete the mission, end within 0.15 m of (0, 0, 0), heading within 2 deg.
+PAPER_L1 = {s.name: s for s in paper_runs() if s.vehicle == "paper_l1"}
+SAME_PD = {s.name: s for s in study_runs() if s.name == "m2_paper_pd_l1"}
 
-    0.15 m: the PD has no integral and lands (z converges first, wn 3 vs 2 rad/s) with ~8 cm of
-    horizontal lag left; 2 deg: the yaw loop's residual at touchdown, when friction stops it.
+
+@pytest.mark.parametrize("name,tol_m,tol_deg,tol_up_m", [
+    ("model1_l1", 0.15, 2.0, 1e-3),
+    ("m2_paper_pd_l1", 0.15, 2.0, 1e-3),
+    ("model2_l1", 0.5, 3.0, 0.25),
+])
+def test_paper_flight_with_l1_ends_at_origin_heading_90(name, tol_m, tol_deg, tol_up_m):
+    """Arm l1: both models complete the mission and end at (0, 0, 0) with heading 90 deg.
+
+    Paper PD (Model 1, and Model 2 with the same PD): within 0.15 m and 2 deg: the PD has no integral
+    and lands (z converges first, 3 vs 2 rad/s) with ~8 cm of horizontal lag left, and friction
+    stops the yaw loop's last degree at touchdown. Model 2 in the toolbox's sl_quadrotor loop:
+    within 0.5 m and 3 deg, hovering 0.25 m up at most: its position loop is slow (P_xy = 0.1 rad/m)
+    and still converging at t_f = 20 s, and with no integral its thrust feed-forward T0 = 40 N against
+    a 39.24 N weight holds it (T0 - mg) / P_z = 0.19 m above the target.
     """
-    result = run(spec)
+    result = run({**PAPER_L1, **SAME_PD}[name])
     assert result.end is EndReason.COMPLETED
-    assert np.linalg.norm(result.x[-1, :3]) < 0.15
-    assert math.degrees(result.x[-1, 5]) == pytest.approx(90.0, abs=2.0)
-    assert abs(result.x[-1, 2]) < 1e-3  # on the ground
+    assert np.linalg.norm(result.x[-1, :3]) < tol_m
+    assert math.degrees(result.x[-1, 5]) == pytest.approx(90.0, abs=tol_deg)
+    assert -tol_up_m <= -result.x[-1, 2] <= tol_up_m
+
+
+def test_model2_in_sl_quadrotor_loses_the_mission_with_l2_only_at_the_1ms_step():
+    """The paper's finding (b), and its cause: Control Mixer 4 ignores d, so with l2 the attitude
+    loop's fast pole (-4000 1/s) times the 1 ms step exceeds the stability limit; a 0.2 ms step or
+    the exact mixer (which compensates d) flies the mission as with l1."""
+    l2 = {s.name: s for s in paper_runs() + study_runs()}
+    lost = run(l2["model2_l2"])
+    assert np.linalg.norm(lost.x[-1, :3]) > 3.0  # never followed: climbed away, min-thrust clip
+    for name in ("m2_sl_cm4_dt0.2ms_l2", "m2_sl_exact_l2"):
+        assert np.linalg.norm(run(l2[name]).x[-1, :3]) < 0.5, name
