@@ -233,6 +233,7 @@ def test_param_list_read_and_set(vehicle):
         p = wait_for(conn, "PARAM_VALUE")
         values[p.param_id] = p
     assert sorted(p.param_index for p in values.values()) == list(range(first.param_count))
+    assert "PD_KP_Z" in values and "CAS_P_Z" not in values  # only the gains of the controller it runs
     conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 4.0, m.MAV_PARAM_TYPE_REAL32)
     assert wait_for(conn, "PARAM_VALUE", cond=lambda p: p.param_id == "MIS_TAKEOFF_ALT").param_value == 4.0
     conn.mav.param_set_send(1, 1, b"SIM_MODEL", _as_float(1), m.MAV_PARAM_TYPE_INT32)  # bytewise int

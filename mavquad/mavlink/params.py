@@ -8,6 +8,7 @@ value, so any client sees what is really set.
 
 from __future__ import annotations
 
+import math
 import struct
 from typing import TYPE_CHECKING
 
@@ -20,7 +21,6 @@ if TYPE_CHECKING:
 
 __all__ = ["ParamProtocol", "decode", "encode"]
 
-_INDEX = {t.name: i for i, t in enumerate(TUNABLES)}
 PARAM_ERROR_TYPE_MISMATCH = 7  # MAV_PARAM_ERROR_TYPE_MISMATCH (development.xml; not in pymavlink's enum yet)
 _ERROR = {"unknown": m.MAV_PARAM_ERROR_DOES_NOT_EXIST, "range": m.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
           "busy": m.MAV_PARAM_ERROR_PERMISSION_DENIED, "type": PARAM_ERROR_TYPE_MISMATCH}
@@ -57,38 +57,41 @@ class ParamProtocol:
 
     def __init__(self, srv: VehicleServer) -> None:
         self.srv = srv
+        # the parameters this vehicle has: the gains of a controller it does not run are not listed
+        self.table = [t for t in TUNABLES if not math.isnan(srv.ap.values[t.name])]
+        self.index = {t.name: i for i, t in enumerate(self.table)}
         self.handlers = {"PARAM_REQUEST_LIST": self.on_list, "PARAM_REQUEST_READ": self.on_read,
                          "PARAM_SET": self.on_set}
 
     def _value(self, index: int, addr: Address | None = None) -> None:
-        t = TUNABLES[index]
+        t = self.table[index]
         value = self.srv.ap.values[t.name]
         self.srv.send(self.srv.link.encoder.param_value_encode(
-            t.name.encode(), encode(t, value), _type(t), len(TUNABLES), index), addr)
+            t.name.encode(), encode(t, value), _type(t), len(self.table), index), addr)
 
     def _error(self, msg: m.MAVLink_message, addr: Address, name: str, index: int, code: int) -> None:
         self.srv.send(self.srv.link.encoder.param_error_encode(
             msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], index, code), addr)
 
     def on_list(self, msg: m.MAVLink_message, addr: Address) -> None:
-        for i in range(len(TUNABLES)):
+        for i in range(len(self.table)):
             self._value(i, addr)
 
     def on_read(self, msg: m.MAVLink_message, addr: Address) -> None:
         name = _name(msg.param_id)
-        index = msg.param_index if msg.param_index >= 0 else _INDEX.get(name, -1)
-        if not 0 <= index < len(TUNABLES):
+        index = msg.param_index if msg.param_index >= 0 else self.index.get(name, -1)
+        if not 0 <= index < len(self.table):
             self._error(msg, addr, name, msg.param_index, m.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
         self._value(index, addr)
 
     def on_set(self, msg: m.MAVLink_message, addr: Address) -> None:
         name = _name(msg.param_id)
-        index = _INDEX.get(name)
+        index = self.index.get(name)
         if index is None:
             self._error(msg, addr, name, -1, m.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
-        t = TUNABLES[index]
+        t = self.table[index]
         try:
             if msg.param_type != _type(t):
                 raise TunableError("type", f"{name}: type {msg.param_type}, expected {_type(t)}")
