@@ -55,7 +55,7 @@ def test_port_in_use_is_one_line():
 
 def test_tlog_records_both_directions_and_mavlogdump_reads_it(tmp_path: Path):
     tlog = tmp_path / "flight.tlog"
-    with vehicle_process("--tlog", str(tlog)) as (proc, _, port):
+    with vehicle_process("--tlog", str(tlog)) as (_, _, port):
         conn = gcs(port)
         connect(conn)
         assert command(conn, 31337) == m.MAV_RESULT_UNSUPPORTED
