@@ -18,6 +18,8 @@ from mavsdk.plugins.mission import MissionItem, MissionPlan
 from mavsdk.plugins.param import ParamError
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
+from mavquad.autopilot.tunables import TUNABLES
+
 from .harness import vehicle_process
 
 pytestmark = pytest.mark.timeout(120)
@@ -68,8 +70,8 @@ def test_connect_health_telemetry_info_params():
             assert pos.absolute_altitude_m == pytest.approx(488.0, abs=0.01)
             bat = await tel.battery()
             assert 14.0 < bat.voltage_v < 17.5 and bat.remaining_percent > 90
-            assert await tel.flight_mode() == FlightMode.HOLD
-            assert await tel.landed_state() == LandedState.ON_GROUND
+            assert await _until(tel.subscribe_flight_mode(), lambda f: f == FlightMode.HOLD, 5)
+            assert await _until(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 5)
             await asyncio.sleep(1.5)  # the Info plugin requests AUTOPILOT_VERSION on its own
             version = await info.get_version()
             assert (version.flight_sw_major, version.flight_sw_minor) == (0, 1)
@@ -83,7 +85,9 @@ def test_connect_health_telemetry_info_params():
                 await param.set_param_float("MIS_TAKEOFF_ALT", 1e6)
             assert await param.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(3.5)
             all_params = await param.get_all_params()
-            assert len(all_params.float_params) + len(all_params.int_params) > 30
+            listed = [t for t in TUNABLES if t.group != "cascade"]  # paper_pd vehicle: no cascade gains
+            assert len(all_params.float_params) + len(all_params.int_params) == len(listed)
+            assert {p.name for p in all_params.int_params} == {t.name for t in listed if t.is_int}
 
         asyncio.run(_session(port, body))
 
