@@ -27,7 +27,7 @@ __all__ = ["VehicleServer"]
 
 log = logging.getLogger("mavquad.vehicle")
 
-SLICE_S = 0.004  # wall time spent simulating before the socket is looked at again
+SLICE_S = 0.002  # wall time spent simulating before the socket is looked at again (bounds ack latency)
 IDLE_S = 0.01  # longest wait when caught up
 HEARTBEAT_S = 1.0  # on simulation time and, at most, on wall time
 STATUSTEXT_LEN = 50
