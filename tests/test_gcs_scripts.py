@@ -133,3 +133,19 @@ def test_log_telemetry_alone_writes_rows_as_they_come(tmp_path: Path):
     last = rows[-1]
     assert float(last["lat_deg"]) == pytest.approx(47.397742, abs=1e-5) and last["flight_mode"] == "HOLD"
     assert float(last["t_vehicle_s"]) > float(rows[0]["t_vehicle_s"])
+
+
+def test_link_lost_mid_flight_is_one_line_and_nonzero(tmp_path: Path):
+    with vehicle_process(speedup=1) as (vehicle, _, port):
+        fly = subprocess.Popen([sys.executable, str(GCS / "fly_mission.py"), "--url", f"udpin://127.0.0.1:{port}",
+                                "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        assert fly.stdout is not None
+        line = fly.stdout.readline()  # "mission: 6 items uploaded and verified ..."
+        assert line.startswith("mission: 6 items uploaded and verified"), line
+        time.sleep(1.0)
+        vehicle.kill()  # the vehicle vanishes mid-flight
+        vehicle.wait()
+        _, err = fly.communicate(timeout=30)
+    assert fly.returncode == 1
+    lines = [ln for ln in err.splitlines() if ln.startswith("fly_mission:")]
+    assert len(lines) == 1 and "link to the vehicle lost" in lines[0], err
