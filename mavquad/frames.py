@@ -33,11 +33,12 @@ LAYOUTS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 def rotor_positions(frame: FrameParams) -> FloatArray:
     """Hub positions, shape (4, 3), body FRD, m."""
     azimuths, _ = LAYOUTS[frame.layout]
-    d = frame.arm_length_m
-    # azimuth computed as the toolbox does (i / n * 2 pi) for the plus layout, bit for bit
-    return np.array([[d * math.cos(a), d * math.sin(a), frame.rotor_height_m]
-                     for a in (az * (math.pi / 180) if frame.layout != "plus" else i / 4 * 2 * math.pi
-                               for i, az in enumerate(azimuths))])
+    if frame.layout == "plus":  # the toolbox's own i / n * 2 pi, so that positions match it bit for bit
+        angles = [i / 4 * 2 * math.pi for i in range(4)]
+    else:
+        angles = [math.radians(az) for az in azimuths]
+    d, h = frame.arm_length_m, frame.rotor_height_m
+    return np.array([[d * math.cos(a), d * math.sin(a), h] for a in angles])
 
 
 def rotor_spins(frame: FrameParams) -> FloatArray:

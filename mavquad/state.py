@@ -28,7 +28,6 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 __all__ = [
-    "ATT",
     "EULER",
     "N_STATES",
     "POS",
@@ -44,7 +43,6 @@ __all__ = [
 N_STATES = 12
 POS = slice(0, 3)
 EULER = slice(3, 6)
-ATT = EULER
 VEL = slice(6, 9)
 RATE = slice(9, 12)
 
