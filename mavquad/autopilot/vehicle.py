@@ -98,6 +98,9 @@ class Autopilot:
         for t in TUNABLES:
             self.values[t.name] = t.default if not math.isnan(t.default) else self._from_files(t)
         self.battery = Battery()
+        self._values_version = 0
+        self._limits_key: tuple[object, ...] = ()
+        self._limits_cache = Limits()
         self.events: deque[tuple[str, str]] = deque(maxlen=64)  # (severity, text)
         self.mission_events: deque[tuple[str, int]] = deque(maxlen=256)  # ("reached" | "current", seq)
         self.mission: list[MissionItem] = []
@@ -145,6 +148,7 @@ class Autopilot:
         every = 1 if cparams.rate_hz <= 0 else max(1, round(1 / (cparams.rate_hz * self.dt_s)))
         old = getattr(self, "flight", None)
         self.flight = Flight(self.model, self._rotor_command, x, self.dt_s, every)
+        self._tick_s = self.flight.tick_s
         if old is not None:
             self.flight.steps, self.flight.t_s = old.steps, old.t_s
         self._k_rotor = vehicle.rotor.torque_factor
@@ -195,6 +199,13 @@ class Autopilot:
         return self._k_rotor * (abs(w[0]) ** 3 + abs(w[1]) ** 3 + abs(w[2]) ** 3 + abs(w[3]) ** 3)
 
     def _limits(self) -> Limits:
+        """The follower's limits; rebuilt only when a parameter, the speed or the descent changes."""
+        key = (self._speed_override, self._descending, self._values_version)
+        if key != self._limits_key:
+            self._limits_key, self._limits_cache = key, self._make_limits()
+        return self._limits_cache
+
+    def _make_limits(self) -> Limits:
         v = self.values
         cruise = self._speed_override if self._speed_override is not None else v["MPC_XY_CRUISE"]
         down = v["MPC_LAND_SPEED"] if self._descending else v["MPC_Z_VEL_MAX_DN"]
@@ -437,6 +448,7 @@ class Autopilot:
             raise TunableError("busy", f"{name}: the active controller is not {t.group}")
         old = self.values[name]
         self.values[name] = value
+        self._values_version += 1
         if t.group in ("airframe", "paper_pd", "cascade") and value != old:
             try:
                 self._build(self.x)
@@ -507,7 +519,7 @@ class Autopilot:
     @property
     def tick_s(self) -> float:
         """Simulated seconds per :meth:`tick` (one controller period)."""
-        return self.flight.tick_s
+        return self._tick_s
 
     def tick(self) -> None:
         """Advance one controller period: navigation, control, physics, battery, landing logic."""

@@ -28,7 +28,7 @@ __all__ = ["VehicleServer"]
 log = logging.getLogger("mavquad.vehicle")
 
 SLICE_S = 0.002  # wall time spent simulating before the socket is looked at again (bounds ack latency)
-IDLE_S = 0.01  # longest wait when caught up
+IDLE_S = 0.02  # longest wait when caught up (a datagram ends it at once)
 HEARTBEAT_S = 1.0  # on simulation time and, at most, on wall time
 STATUSTEXT_LEN = 50
 _SEVERITY = {"emergency": m.MAV_SEVERITY_EMERGENCY, "critical": m.MAV_SEVERITY_CRITICAL,
