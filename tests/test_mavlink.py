@@ -297,7 +297,11 @@ def test_fuzz_garbage_and_mutated_frames_never_stop_the_vehicle(vehicle):
         else:
             data = bytes([0xFE, 9, 0, 250, 190, 0]) + bytes(11)  # MAVLink 1 framing
         sock.sendto(data, addr)
-    time.sleep(0.5)
+        if i % 100 == 99:
+            time.sleep(0.005)  # stay within the kernel's receive buffer: the point is the parser, not drops
+    end = time.monotonic() + 10
+    while v.link.stats["rx_datagrams"] < 3900 and time.monotonic() < end:
+        time.sleep(0.05)
     stats = v.link.stats
     assert stats["rx_datagrams"] >= 3000
     assert stats["rx_malformed"] + stats["rx_bad_data"] + stats["rx_mavlink1"] > 1000
