@@ -73,17 +73,18 @@ def study_runs(profile: str = "minjerk") -> list[RunSpec]:
     """Runs that isolate what causes each of the paper's findings (docs/paper-reproduction.md)."""
     specs: list[RunSpec] = []
     for arm in ("l1", "l2"):
-        full = {"model": "full", "vehicle": f"paper_{arm}", "layout": "plus", "profile": profile}
+        def model2(name: str, controller: str, arm: str = arm, **kw: object) -> RunSpec:
+            return RunSpec(name=f"{name}_{arm}", model="full", vehicle=f"paper_{arm}", layout="plus",
+                           controller=controller, profile=profile, **kw)  # type: ignore[arg-type]
+
         specs += [
-            RunSpec(name=f"m2_paper_pd_{arm}", controller="paper_pd", **full),
-            RunSpec(name=f"m2_paper_pd_noflap_{arm}", controller="paper_pd", options=ModelOptions(flapping=False),
-                    **full),
+            model2("m2_paper_pd", "paper_pd"),
+            model2("m2_paper_pd_noflap", "paper_pd", options=ModelOptions(flapping=False)),
             RunSpec(name=f"m1_paper_eq3_{arm}", model="simple", vehicle=f"paper_{arm}", controller="paper_pd",
                     mixer="paper_eq3", profile=profile),
-            RunSpec(name=f"m2_sl_cm4_noflap_{arm}", controller="sl_quadrotor_cascade",
-                    options=ModelOptions(flapping=False), **full),
-            RunSpec(name=f"m2_sl_exact_{arm}", controller="sl_quadrotor_cascade", mixer="exact", **full),
-            RunSpec(name=f"m2_sl_cm4_dt0.2ms_{arm}", controller="sl_quadrotor_cascade", dt_s=2e-4, **full),
-            RunSpec(name=f"m2_rvc3_{arm}", controller="rvc3_cascade", **full),
+            model2("m2_sl_cm4_noflap", "sl_quadrotor_cascade", options=ModelOptions(flapping=False)),
+            model2("m2_sl_exact", "sl_quadrotor_cascade", mixer="exact"),
+            model2("m2_sl_cm4_dt0.2ms", "sl_quadrotor_cascade", dt_s=2e-4),
+            model2("m2_rvc3", "rvc3_cascade"),
         ]
     return specs

@@ -236,7 +236,7 @@ def _check_value(value: Any, hint: Any, where: str) -> Any:
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
             raise ParamsError(f"{where}: expected a table, got {value!r}")
-        return _build(hint, value, where)
+        return _build(typing.cast(type, hint), value, where)
     raise ParamsError(f"{where}: unsupported field type {hint!r}")  # pragma: no cover
 
 

@@ -30,7 +30,8 @@ __all__ = ["Cascade", "Controller", "PaperPD", "build_controller"]
 class Controller(Protocol):
     """Anything that maps (state, setpoint) to signed rotor speeds; may hold no hidden state."""
 
-    mixer: Mixer
+    @property
+    def mixer(self) -> Mixer: ...
 
     def demand(self, x: FloatArray, sp: Setpoint) -> tuple[FloatArray, float]:
         """Body moments (N m, FRD) and upward thrust (N) wanted now."""

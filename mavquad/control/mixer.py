@@ -58,5 +58,5 @@ def build_mixer(preset: str, vehicle: VehicleParams, w_min: float, w_max: float)
         pos, k_assumed = pos / (2 * lever), b / 4
     else:
         k_assumed = k
-    inverse = np.linalg.inv(allocation_matrix(pos, spins, b, k_assumed))
+    inverse = np.asarray(np.linalg.inv(allocation_matrix(pos, spins, b, k_assumed)), dtype=np.float64)
     return Mixer(preset, inverse, spins, w_min**2, w_max**2)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 
@@ -19,8 +20,8 @@ from mavquad.mavlink.link import mavlink2 as m
 
 __all__ = ["BUILDERS", "DEFAULT_RATES_HZ", "Streams", "build"]
 
-Msg = m.MAVLink_message
-Builder = Callable[[m.MAVLink, Autopilot], Msg]
+Msg: TypeAlias = m.MAVLink_message
+Builder: TypeAlias = Callable[[m.MAVLink, Autopilot], Msg]
 
 VERSION = (0, 1, 0)
 FIRMWARE_TYPE_ALPHA = 64
