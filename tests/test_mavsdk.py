@@ -20,7 +20,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from mavquad.autopilot.tunables import TUNABLES
 
-from .harness import vehicle_process
+from .harness import free_udp_port, vehicle_process
 
 pytestmark = pytest.mark.timeout(120)
 HOME_LAT, HOME_LON = 47.397742, 8.545594
@@ -155,3 +155,23 @@ def test_takeoff_goto_hold_land():
                 await action.takeoff()
 
         asyncio.run(_session(port, body))
+
+
+def test_udpout_peer_is_learned_and_answered():
+    """MAVSDK udpout:// to the vehicle's own port: the vehicle answers the datagrams' source address
+    (its --out goes nowhere here), as PX4 does for 14580."""
+    dead = free_udp_port()  # nobody listens on the configured --out
+    with vehicle_process(gcs_port=dead, speedup=5) as (_, vehicle_port, _):
+        async def main() -> None:
+            cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            async with Mavsdk(cfg) as mavsdk:
+                await mavsdk.add_any_connection(f"udpout://127.0.0.1:{vehicle_port}")
+                drone = await mavsdk.first_autopilot(timeout_s=10)
+                assert drone is not None
+                tel, action = TelemetryAsync(drone), ActionAsync(drone)
+                assert await _until(tel.subscribe_health_all_ok(), bool, 10)
+                await action.arm()
+                assert await _until(tel.subscribe_armed(), bool, 5)
+                await action.disarm()
+
+        asyncio.run(main())
