@@ -149,3 +149,14 @@ def test_link_lost_mid_flight_is_one_line_and_nonzero(tmp_path: Path):
     assert fly.returncode == 1
     lines = [ln for ln in err.splitlines() if ln.startswith("fly_mission:")]
     assert len(lines) == 1 and "link to the vehicle lost" in lines[0], err
+
+
+def test_fly_mission_flies_the_shipped_wpl_file(tmp_path: Path):
+    """The MAVProxy/QGC text format: item 0 is home and is not uploaded; the 6 items fly."""
+    with vehicle_process(speedup=10) as (_, _, port):
+        r = _script("fly_mission.py", "--url", f"udpin://127.0.0.1:{port}", "--mission",
+                    str(ROOT / "params" / "missions" / "paper.waypoints"), "--summary", str(tmp_path / "s.json"),
+                    "--quiet")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.startswith("mission: 6 items uploaded and verified")
+    assert all(w["reached"] for w in json.loads((tmp_path / "s.json").read_text())["waypoints"])

@@ -332,3 +332,20 @@ def test_lockstep_clock_moves_sim_time_only_when_told():
             time.sleep(0.01)
         assert v.ap.t_s == pytest.approx(t0 + 2.0, abs=0.005)
         conn.close()
+
+
+def test_float_mission_items_accepted_and_served(vehicle):
+    """MISSION_FLOAT capability: MISSION_ITEM (float lat/lon) uploads, MISSION_REQUEST downloads."""
+    _, conn = vehicle
+    conn.mav.mission_count_send(1, 1, 2, 0)
+    for seq in range(2):
+        req = wait_for(conn, "MISSION_REQUEST_INT")
+        assert req.seq == seq
+        conn.mav.mission_item_send(1, 1, seq, m.MAV_FRAME_GLOBAL_RELATIVE_ALT, m.MAV_CMD_NAV_WAYPOINT, int(seq == 0),
+                                   1, 0, 1.0, 0, math.nan, HOME[0] + 1e-5 * seq, HOME[1], 5.0, 0)
+    assert wait_for(conn, "MISSION_ACK").type == m.MAV_MISSION_ACCEPTED
+    conn.mav.mission_request_send(1, 1, 1, 0)
+    item = wait_for(conn, "MISSION_ITEM")
+    f32 = struct.unpack("<f", struct.pack("<f", HOME[0] + 1e-5))[0]  # what a float field can carry
+    assert item.x == pytest.approx(f32, abs=1e-9) and item.z == 5.0
+    assert download(conn)[1].x == round(f32 * 1e7)
