@@ -12,7 +12,7 @@ from mavquad.control.controllers import build_controller
 from mavquad.control.mixer import build_mixer
 from mavquad.control.reference import Setpoint, WaypointReference, paper_reference, wrap_pi
 from mavquad.experiment import paper_runs, run, study_runs
-from mavquad.models import build_model
+from mavquad.models import ModelOptions, build_model
 from mavquad.params import load_controller
 from mavquad.simulate import EndReason, Flight, simulate
 from mavquad.state import hover_state
@@ -186,3 +186,15 @@ def test_model2_in_sl_quadrotor_loses_the_mission_with_l2_only_at_the_1ms_step()
     assert np.linalg.norm(lost.x[-1, :3]) > 3.0  # never followed: climbed away, min-thrust clip
     for name in ("m2_sl_cm4_dt0.2ms_l2", "m2_sl_exact_l2"):
         assert np.linalg.norm(run(l2[name]).x[-1, :3]) < 0.5, name
+
+
+def test_autopilot_model_options_reach_the_model(rtb_vehicle):
+    """Options given to the autopilot are its tunables' starting values and reach the built model."""
+    from mavquad.autopilot.vehicle import Autopilot
+
+    ap = Autopilot(rtb_vehicle, load_controller("paper_pd"), "full",
+                   options=ModelOptions(flapping=False, hub_velocity="body"))
+    assert ap.values["SIM_FLAPPING"] == 0 and ap.values["SIM_HUB_VEL"] == 1
+    assert ap.model.options == ModelOptions(flapping=False, gyroscopic=True, hub_velocity="body")
+    default = Autopilot(rtb_vehicle, load_controller("paper_pd"), "simple")
+    assert default.model.name == "simple" and default.model.vehicle == rtb_vehicle  # defaults round-trip

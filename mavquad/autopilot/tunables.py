@@ -60,9 +60,9 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("COM_DISARM_LAND", False, 2.0, 0.0, 20.0, "nav", "disarm_land_s", "disarm this long after landing, s"),
     # airframe and model (between flights)
     Tunable("SIM_MODEL", True, _N, 1, 2, "airframe", "model", "1 = Model 1 (simple), 2 = Model 2 (full)"),
-    Tunable("SIM_FLAPPING", True, 1, 0, 1, "airframe", "flapping", "Model 2 blade flapping on/off"),
-    Tunable("SIM_GYRO", True, 1, 0, 1, "airframe", "gyroscopic", "Model 2 -w x Jw term on/off"),
-    Tunable("SIM_HUB_VEL", True, 0, 0, 1, "airframe", "hub_velocity", "0 = toolbox hub velocity, 1 = body (R^T v)"),
+    Tunable("SIM_FLAPPING", True, _N, 0, 1, "airframe", "flapping", "Model 2 blade flapping on/off"),
+    Tunable("SIM_GYRO", True, _N, 0, 1, "airframe", "gyroscopic", "Model 2 -w x Jw term on/off"),
+    Tunable("SIM_HUB_VEL", True, _N, 0, 1, "airframe", "hub_velocity", "0 = toolbox hub velocity, 1 = body (R^T v)"),
     Tunable("SIM_MASS_KG", False, _N, 0.2, 50.0, "airframe", "mass_kg", "vehicle mass, kg"),
     Tunable("SIM_ARM_LEN_M", False, _N, 0.05, 3.0, "airframe", "arm_length_m", "CoG to rotor hub, m"),
     Tunable("SIM_ROTOR_H_M", False, _N, -0.5, 0.5, "airframe", "rotor_height_m", "hub z (FRD), m; <0 above CoG"),

@@ -3,24 +3,23 @@
 It owns a :class:`mavquad.simulate.Flight` (model + controller + contact) and turns modes and
 mission items into setpoints with a :class:`PathFollower`. Commands return a
 :class:`Verdict` with a reason; the MAVLink layer maps them to MAV_RESULT codes. Everything runs
-on simulation time, advanced one physics step per :meth:`Autopilot.step`; nothing here reads a
+on simulation time, advanced one controller period per :meth:`Autopilot.tick`; nothing here reads a
 clock or touches the network.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import enum
 import math
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
+from mavquad.autopilot import airframe
 from mavquad.autopilot.battery import Battery
 from mavquad.autopilot.mission import MissionItem, Nav
+from mavquad.autopilot.modes import OK, Landed, MissionState, Mode, Outcome, Verdict, denied
 from mavquad.autopilot.navigator import Limits, PathFollower
-from mavquad.autopilot.tunables import TUNABLES, Tunable, TunableError, by_name
+from mavquad.autopilot.tunables import TunableError, by_name
 from mavquad.control.controllers import build_controller
 from mavquad.control.reference import Setpoint, wrap_pi
 from mavquad.geo import GeoOrigin
@@ -29,58 +28,11 @@ from mavquad.params import ControllerParams, VehicleParams
 from mavquad.simulate import EndReason, Flight
 from mavquad.state import FloatArray, hover_state
 
-__all__ = ["Autopilot", "Landed", "MissionState", "Mode", "Verdict"]
+__all__ = ["Autopilot"]
 
 LANDED_CONFIRM_S = 0.3  # on the ground this long while descending = landed
 IDLE_FRACTION = 0.3  # armed on the ground: rotors at this fraction of the hover speed
 BELOW_GROUND_M = 1.0  # landing setpoint goes this far below the ground so that contact is firm
-
-
-class Mode(enum.Enum):
-    HOLD = "hold"
-    TAKEOFF = "takeoff"
-    MISSION = "mission"
-    RTL = "rtl"
-    LAND = "land"
-
-
-class Landed(enum.Enum):
-    ON_GROUND = "on_ground"
-    TAKEOFF = "takeoff"
-    IN_AIR = "in_air"
-    LANDING = "landing"
-
-
-class MissionState(enum.Enum):
-    NO_MISSION = 1
-    NOT_STARTED = 2
-    ACTIVE = 3
-    PAUSED = 4
-    COMPLETE = 5
-
-
-class Verdict(enum.Enum):
-    ACCEPTED = "accepted"
-    DENIED = "denied"
-    TEMPORARILY_REJECTED = "temporarily rejected"
-    FAILED = "failed"
-
-
-@dataclass(frozen=True, slots=True)
-class Outcome:
-    verdict: Verdict
-    reason: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.verdict is Verdict.ACCEPTED
-
-
-OK = Outcome(Verdict.ACCEPTED)
-
-
-def _denied(reason: str) -> Outcome:
-    return Outcome(Verdict.DENIED, reason)
 
 
 class Autopilot:
@@ -92,11 +44,7 @@ class Autopilot:
         self.dt_s = dt_s
         self._vehicle = vehicle
         self._controller_params = controller
-        self._model_name = model
-        self._options = options or ModelOptions()
-        self.values: dict[str, float] = {}
-        for t in TUNABLES:
-            self.values[t.name] = t.default if not math.isnan(t.default) else self._from_files(t)
+        self.values = airframe.defaults(vehicle, controller, model, options or ModelOptions())
         self.battery = Battery()
         self._values_version = 0
         self._limits_key: tuple[object, ...] = ()
@@ -113,36 +61,8 @@ class Autopilot:
         self._reset_navigation()
 
     # ----------------------------------------------------------------- construction
-    def _from_files(self, t: Tunable) -> float:
-        """Defaults of the airframe and gain tunables come from the loaded vehicle/controller files."""
-        v, c = self._vehicle, self._controller_params
-        airframe = {"model": 1 if self._model_name == "simple" else 2, "mass_kg": v.mass_kg,
-                    "arm_length_m": v.frame.arm_length_m, "rotor_height_m": v.frame.rotor_height_m,
-                    "ixx": v.inertia_kg_m2[0], "iyy": v.inertia_kg_m2[1], "izz": v.inertia_kg_m2[2]}
-        if t.group == "airframe":
-            return float(airframe[t.field])
-        gains = getattr(c, t.group)
-        return float(getattr(gains, t.field)) if gains is not None else math.nan
-
-    def _airframe(self) -> tuple[str, VehicleParams, ControllerParams, ModelOptions]:
-        """Vehicle, controller and model as the tunables now say."""
-        val = self.values
-        v = self._vehicle
-        v = dataclasses.replace(
-            v, mass_kg=val["SIM_MASS_KG"], inertia_kg_m2=(val["SIM_IXX"], val["SIM_IYY"], val["SIM_IZZ"]),
-            frame=dataclasses.replace(v.frame, arm_length_m=val["SIM_ARM_LEN_M"], rotor_height_m=val["SIM_ROTOR_H_M"]))
-        c = self._controller_params
-        for group in ("paper_pd", "cascade"):
-            gains = getattr(c, group)
-            if gains is not None:
-                fields = {t.field: val[t.name] for t in TUNABLES if t.group == group}
-                c = dataclasses.replace(c, **{group: dataclasses.replace(gains, **fields)})
-        options = ModelOptions(flapping=bool(val["SIM_FLAPPING"]), gyroscopic=bool(val["SIM_GYRO"]),
-                               hub_velocity="body" if val["SIM_HUB_VEL"] else "toolbox")
-        return ("simple" if val["SIM_MODEL"] == 1 else "full"), v, c, options
-
     def _build(self, x: FloatArray) -> None:
-        name, vehicle, cparams, options = self._airframe()
+        name, vehicle, cparams, options = airframe.compose(self.values, self._vehicle, self._controller_params)
         self.model = build_model(name, vehicle, options)
         self.controller = build_controller(cparams, vehicle)
         every = 1 if cparams.rate_hz <= 0 else max(1, round(1 / (cparams.rate_hz * self.dt_s)))
@@ -220,11 +140,11 @@ class Autopilot:
         if self.armed:
             return OK
         if self.crashed is not None:
-            return _denied(f"Arming denied: vehicle crashed ({self.crashed.value}); reboot to reset")
+            return denied(f"Arming denied: vehicle crashed ({self.crashed.value}); reboot to reset")
         if self.in_air and not force:
-            return _denied("Arming denied: not on the ground")
+            return denied("Arming denied: not on the ground")
         if self.battery.remaining <= 0.05 and not force:
-            return _denied("Arming denied: battery empty")
+            return denied("Arming denied: battery empty")
         self.armed = True
         self._landed_time = None
         self._say("Armed")
@@ -234,7 +154,7 @@ class Autopilot:
         if not self.armed:
             return OK
         if self.in_air and not force:
-            return _denied("Disarming denied: vehicle in the air (use force to kill)")
+            return denied("Disarming denied: vehicle in the air (use force to kill)")
         self.armed = False
         self._wants_air = False
         self._descending = False
@@ -269,12 +189,12 @@ class Autopilot:
 
     def takeoff(self, alt_rel_m: float | None = None) -> Outcome:
         if not self.armed:
-            return _denied("Takeoff denied: disarmed")
+            return denied("Takeoff denied: disarmed")
         if self.in_air:
-            return _denied("Takeoff denied: already flying")
+            return denied("Takeoff denied: already flying")
         alt = self.values["MIS_TAKEOFF_ALT"] if alt_rel_m is None else alt_rel_m
         if not 0.5 <= alt <= 1000.0:
-            return _denied(f"Takeoff denied: altitude {alt:.1f} m out of range")
+            return denied(f"Takeoff denied: altitude {alt:.1f} m out of range")
         x = self.x
         self.follower.reset((x[0], x[1], x[2]), x[5])
         self._target = (x[0], x[1], -alt)
@@ -300,9 +220,9 @@ class Autopilot:
 
     def return_to_launch(self) -> Outcome:
         if not self.armed:
-            return _denied("RTL denied: disarmed")
+            return denied("RTL denied: disarmed")
         if not self.in_air:
-            return _denied("RTL denied: landed")
+            return denied("RTL denied: landed")
         self.mode = Mode.RTL
         self._rtl_phase = 0
         alt = max(-self.x[2], self.values["RTL_RETURN_ALT"])
@@ -323,7 +243,7 @@ class Autopilot:
     def change_speed(self, speed_m_s: float | None) -> Outcome:
         """Horizontal speed for missions and gotos; None: back to MPC_XY_CRUISE."""
         if speed_m_s is not None and not 0.1 <= speed_m_s <= 20.0:
-            return _denied(f"Speed {speed_m_s} m/s out of range 0.1..20")
+            return denied(f"Speed {speed_m_s} m/s out of range 0.1..20")
         self._speed_override = speed_m_s
         return OK
 
@@ -339,7 +259,7 @@ class Autopilot:
 
     def set_current(self, seq: int) -> Outcome:
         if not 0 <= seq < max(1, len(self.mission)):
-            return _denied(f"Mission item {seq} does not exist")
+            return denied(f"Mission item {seq} does not exist")
         self.mission_current = seq
         self._hold_until = None
         if self.mission_state is MissionState.COMPLETE:
@@ -349,9 +269,9 @@ class Autopilot:
 
     def start_mission(self, first: int | None = None) -> Outcome:
         if not self.mission:
-            return _denied("Mission start denied: no mission")
+            return denied("Mission start denied: no mission")
         if not self.armed:
-            return _denied("Mission start denied: disarmed")
+            return denied("Mission start denied: disarmed")
         if first is not None:
             out = self.set_current(first)
             if not out.ok:

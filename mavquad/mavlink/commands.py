@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from mavquad.autopilot.vehicle import Outcome, Verdict
+from mavquad.autopilot.modes import Outcome, Verdict
 from mavquad.mavlink.identity import MODE_OF_PX4
 from mavquad.mavlink.link import mavlink2 as m
 

@@ -8,7 +8,8 @@ offboard) and DO_SET_MODE to them is DENIED.
 
 from __future__ import annotations
 
-from mavquad.autopilot.vehicle import Autopilot, Mode
+from mavquad.autopilot.modes import Mode
+from mavquad.autopilot.vehicle import Autopilot
 from mavquad.mavlink.link import mavlink2 as m
 
 __all__ = ["CAPABILITIES", "MODE_OF_PX4", "base_mode", "custom_mode", "system_status"]

@@ -13,7 +13,8 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from mavquad.autopilot.vehicle import Autopilot, Outcome
+from mavquad.autopilot.modes import Outcome
+from mavquad.autopilot.vehicle import Autopilot
 from mavquad.clock import Clock
 from mavquad.mavlink import commands, telemetry
 from mavquad.mavlink.link import Address, Inbound, MavLink

@@ -14,7 +14,8 @@ from typing import TypeAlias
 
 import numpy as np
 
-from mavquad.autopilot.vehicle import Autopilot, Landed, Mode
+from mavquad.autopilot.modes import Landed, Mode
+from mavquad.autopilot.vehicle import Autopilot
 from mavquad.mavlink import identity
 from mavquad.mavlink.link import mavlink2 as m
 
