@@ -36,21 +36,14 @@ def _euler_rates(phi: float, the: float, p: float, q: float, r: float) -> tuple[
 
 
 @njit(cache=True)
-def _rotation(phi: float, the: float, psi: float) -> np.ndarray:
-    """R = Rz(psi) Ry(the) Rx(phi): body FRD -> world NED."""
+def _rotation(phi: float, the: float, psi: float) -> tuple[float, float, float, float, float, float, float, float,
+                                                          float]:
+    """R = Rz(psi) Ry(the) Rx(phi), body FRD -> world NED, row-major (r00, r01, ..., r22); no allocation."""
     cf, sf, ct, st, cs, ss = (math.cos(phi), math.sin(phi), math.cos(the), math.sin(the),
                               math.cos(psi), math.sin(psi))
-    rot = np.empty((3, 3))
-    rot[0, 0] = ct * cs
-    rot[0, 1] = sf * st * cs - cf * ss
-    rot[0, 2] = cf * st * cs + sf * ss
-    rot[1, 0] = ct * ss
-    rot[1, 1] = sf * st * ss + cf * cs
-    rot[1, 2] = cf * st * ss - sf * cs
-    rot[2, 0] = -st
-    rot[2, 1] = sf * ct
-    rot[2, 2] = cf * ct
-    return rot
+    return (ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss,
+            ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs,
+            -st, sf * ct, cf * ct)
 
 
 @njit(cache=True)
@@ -77,13 +70,13 @@ def deriv_simple(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     ddpitch = (my - p[KANG + 1] * dpitch) / p[JY]
     ddyaw = (mz - p[KANG + 2] * dyaw) / p[JZ]
     sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(the), math.cos(the)
-    rot = _rotation(phi, the, psi)
+    r = _rotation(phi, the, psi)
     out = np.empty(12)
     out[0], out[1], out[2] = x[6], x[7], x[8]
     out[3], out[4], out[5] = droll, dpitch, dyaw
-    for k in range(3):
-        out[6 + k] = -thrust * rot[k, 2] / p[MASS] - p[KLIN + k] * x[6 + k] / p[MASS]
-    out[8] += p[G]
+    out[6] = -thrust * r[2] / p[MASS] - p[KLIN] * x[6] / p[MASS]
+    out[7] = -thrust * r[5] / p[MASS] - p[KLIN + 1] * x[7] / p[MASS]
+    out[8] = -thrust * r[8] / p[MASS] - p[KLIN + 2] * x[8] / p[MASS] + p[G]
     # w = W(eta) eta':  p = phi' - st psi',  q = cf theta' + sf ct psi',  r = -sf theta' + cf ct psi'
     out[9] = ddroll - st * ddyaw - ct * dpitch * dyaw
     out[10] = (cf * ddpitch + sf * ct * ddyaw
@@ -103,11 +96,11 @@ def deriv_full(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     """
     phi, the, psi = x[3], x[4], x[5]
     o0, o1, o2 = x[9], x[10], x[11]
-    rot = _rotation(phi, the, psi)
+    r = _rotation(phi, the, psi)
     if p[VREL_BODY] != 0.0:
-        v0 = rot[0, 0] * x[6] + rot[1, 0] * x[7] + rot[2, 0] * x[8]
-        v1 = rot[0, 1] * x[6] + rot[1, 1] * x[7] + rot[2, 1] * x[8]
-        v2 = rot[0, 2] * x[6] + rot[1, 2] * x[7] + rot[2, 2] * x[8]
+        v0 = r[0] * x[6] + r[3] * x[7] + r[6] * x[8]
+        v1 = r[1] * x[6] + r[4] * x[7] + r[7] * x[8]
+        v2 = r[2] * x[6] + r[5] * x[7] + r[8] * x[8]
     else:
         v0, v1, v2 = x[6], x[7], x[8]
     flap_slope = 8.0 / 3.0 * p[TH0] + 2.0 * p[TH1]
@@ -151,9 +144,9 @@ def deriv_full(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     out = np.empty(12)
     out[0], out[1], out[2] = x[6], x[7], x[8]
     out[3], out[4], out[5] = droll, dpitch, dyaw
-    out[6] = (rot[0, 0] * fx + rot[0, 1] * fy + rot[0, 2] * fz) / p[MASS]
-    out[7] = (rot[1, 0] * fx + rot[1, 1] * fy + rot[1, 2] * fz) / p[MASS]
-    out[8] = p[G] + (rot[2, 0] * fx + rot[2, 1] * fy + rot[2, 2] * fz) / p[MASS]
+    out[6] = (r[0] * fx + r[1] * fy + r[2] * fz) / p[MASS]
+    out[7] = (r[3] * fx + r[4] * fy + r[5] * fz) / p[MASS]
+    out[8] = p[G] + (r[6] * fx + r[7] * fy + r[8] * fz) / p[MASS]
     out[9] = tx / p[JX]
     out[10] = ty / p[JY]
     out[11] = tz / p[JZ]
@@ -171,11 +164,20 @@ def deriv(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
 @njit(cache=True)
 def rk4_step(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
     """One classical fourth-order Runge-Kutta step with rotor speeds held over the step."""
+    tmp = np.empty(12)
     k1 = deriv(kind, x, w, p)
-    k2 = deriv(kind, x + 0.5 * dt * k1, w, p)
-    k3 = deriv(kind, x + 0.5 * dt * k2, w, p)
-    k4 = deriv(kind, x + dt * k3, w, p)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    for i in range(12):
+        tmp[i] = x[i] + 0.5 * dt * k1[i]
+    k2 = deriv(kind, tmp, w, p)
+    for i in range(12):
+        tmp[i] = x[i] + 0.5 * dt * k2[i]
+    k3 = deriv(kind, tmp, w, p)
+    for i in range(12):
+        tmp[i] = x[i] + dt * k3[i]
+    k4 = deriv(kind, tmp, w, p)
+    for i in range(12):
+        tmp[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return tmp
 
 
 # contact-vector slots for advance()
