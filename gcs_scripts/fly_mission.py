@@ -132,6 +132,19 @@ async def track_position(tel: TelemetryAsync, prog: Progress) -> None:
                 prog.dist_m = d
 
 
+@dataclass
+class Plugins:
+    """One set of MAVSDK plugins per flight: their telemetry caches must be warm for make_safe."""
+
+    tel: TelemetryAsync
+    action: ActionAsync
+    mission: MissionRawAsync
+
+    @classmethod
+    def of(cls, system: System) -> Plugins:
+        return cls(TelemetryAsync(system), ActionAsync(system), MissionRawAsync(system))
+
+
 async def make_safe(action: ActionAsync, tel: TelemetryAsync) -> str:
     """Land if airborne, disarm if armed on the ground; says what it did."""
     try:
@@ -142,12 +155,12 @@ async def make_safe(action: ActionAsync, tel: TelemetryAsync) -> str:
             await asyncio.wait_for(action.disarm(), 5)
             return "disarmed"
     except Exception as exc:  # the link may be gone: report, do not raise over the real failure
-        return f"could not make safe ({type(exc).__name__})"
+        return f"could not make safe ({type(exc).__name__}: {exc})"
     return "on the ground, disarmed"
 
 
-async def fly(args: argparse.Namespace, system: System) -> dict:
-    tel, action, mission = TelemetryAsync(system), ActionAsync(system), MissionRawAsync(system)
+async def fly(args: argparse.Namespace, system: System, plugins: Plugins) -> dict:
+    tel, action, mission = plugins.tel, plugins.action, plugins.mission
     await wait_healthy(tel, args.timeout)
     hp = await tel.home()
     home = Home(hp.latitude_deg, hp.longitude_deg, hp.absolute_altitude_m)
@@ -205,22 +218,27 @@ async def watch(args: argparse.Namespace, system: System, mission: MissionRawAsy
     """Until the mission is finished and the vehicle is on the ground; Failure on stall or link loss."""
     bar = tqdm(total=prog.total, unit="item", desc="mission", file=sys.stderr, disable=args.quiet,
                bar_format="{desc} {bar} item {n}/{total}{postfix}")
-    last_change, best = time.monotonic(), math.inf
+    # stalls are timed on the vehicle's own clock (ATTITUDE time_boot_ms), so any speedup works
+    async def vehicle_s() -> float:
+        return (await tel.attitude_euler()).timestamp_us * 1e-6
+
+    last_change, best = await vehicle_s(), math.inf
     lost_since: float | None = None
     try:
         while True:
             p = await mission.mission_progress()
+            now = await vehicle_s()
             if p.current != prog.current:
-                prog.current, last_change, best = p.current, time.monotonic(), math.inf
+                prog.current, last_change, best = p.current, now, math.inf
                 bar.n = max(0, min(p.current, prog.total))
             if prog.dist_m < best - 0.2:
-                best, last_change = prog.dist_m, time.monotonic()
+                best, last_change = prog.dist_m, now
             bar.set_postfix_str(f"next waypoint {prog.dist_m:6.2f} m" if math.isfinite(prog.dist_m) else "")
             if await mission.is_mission_finished() and await tel.landed_state() == LandedState.ON_GROUND:
                 bar.n = prog.total
                 return
-            if time.monotonic() - last_change > args.stall_timeout:
-                raise Failure(f"progress stalled at item {prog.current} for {args.stall_timeout:g} s")
+            if now - last_change > args.stall_timeout:
+                raise Failure(f"progress stalled at item {prog.current} for {args.stall_timeout:g} s (vehicle clock)")
             connected = await system.is_connected()
             lost_since = None if connected else (lost_since or time.monotonic())
             if lost_since is not None and time.monotonic() - lost_since > 3.0:
@@ -261,11 +279,12 @@ async def _main(args: argparse.Namespace) -> int:
         except TimeoutError as exc:
             print(f"fly_mission: {exc}", file=sys.stderr)
             return 1
+        plugins = Plugins.of(system)
         try:
-            summary = await asyncio.wait_for(fly(args, system), args.max_time)
+            summary = await asyncio.wait_for(fly(args, system, plugins), args.max_time)
         except (Failure, MissionFileError, TimeoutError) as exc:
             reason = str(exc) or f"mission not finished within {args.max_time:g} s"
-            safe = await make_safe(ActionAsync(system), TelemetryAsync(system))
+            safe = await make_safe(plugins.action, plugins.tel)
             print(f"fly_mission: {reason} (vehicle: {safe})", file=sys.stderr)
             return 2 if isinstance(exc, MissionFileError) else 1
     print("mission finished, landed and disarmed:\n" + report(summary), flush=True)
@@ -284,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=10.0, help="telemetry rows per second (default 10)")
     ap.add_argument("--summary", type=Path, help="write the summary as JSON")
     ap.add_argument("--timeout", type=float, default=15.0, help="seconds to wait for the vehicle / health")
-    ap.add_argument("--stall-timeout", type=float, default=60.0, help="seconds without progress that end the flight")
+    ap.add_argument("--stall-timeout", type=float, default=60.0,
+                    help="vehicle-clock seconds without progress that end the flight")
     ap.add_argument("--max-time", type=float, default=900.0, help="seconds the whole flight may take")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--verbose", action="store_true", help="show MAVSDK's info and debug log")

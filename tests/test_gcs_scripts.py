@@ -160,3 +160,21 @@ def test_fly_mission_flies_the_shipped_wpl_file(tmp_path: Path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.startswith("mission: 6 items uploaded and verified")
     assert all(w["reached"] for w in json.loads((tmp_path / "s.json").read_text())["waypoints"])
+
+
+def test_stall_is_detected_on_the_vehicle_clock(tmp_path: Path):
+    """An hour-long NAV_LOITER_TIME makes no progress: detected after 5 s of vehicle time (at 20x,
+    a quarter of a wall second), then the script lands the vehicle."""
+    home = mf.Home(47.397742, 8.545594, 488.0)
+    lat, lon = mf.local_to_global(home, 3.0, 0.0)
+    items = [mf.Item(mf.NAV_TAKEOFF, params=(math.nan, 0, 0, math.nan), lat_deg=home.lat_deg,
+                     lon_deg=home.lon_deg, alt_m=2.0),
+             mf.Item(19, params=(3600.0, 0.0, 0.0, math.nan), lat_deg=lat, lon_deg=lon, alt_m=2.0)]
+    plan = tmp_path / "loiter.plan"
+    mf.write_mission(plan, home, items)
+    with vehicle_process(speedup=20) as (_, _, port):
+        r = _script("fly_mission.py", "--url", f"udpin://127.0.0.1:{port}", "--mission", str(plan),
+                    "--stall-timeout", "5", "--quiet", timeout=60)
+    assert r.returncode == 1
+    line = [ln for ln in r.stderr.splitlines() if ln.startswith("fly_mission:")]
+    assert len(line) == 1 and "progress stalled at item 1" in line[0] and "commanded LAND" in line[0], r.stderr
