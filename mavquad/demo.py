@@ -11,7 +11,10 @@ import json
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
+
+from mavquad.params import load_vehicle
 
 __all__ = ["add_parser", "gcs_scripts_dir", "run_demo"]
 
@@ -46,6 +49,7 @@ def run_demo(args: argparse.Namespace) -> int:
     if not args.speedup > 0:
         print("mavquad demo: --speedup must be positive", file=sys.stderr)
         return 2
+    load_vehicle(args.params)  # a bad file fails here, in one line, before anything starts
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     scripts = gcs_scripts_dir()
@@ -55,6 +59,13 @@ def run_demo(args: argparse.Namespace) -> int:
          "--params", str(args.params), "--speedup", str(args.speedup), "--tlog", str(out / "flight.tlog")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
+        assert vehicle.stdout is not None
+        started = vehicle.stdout.readline()  # "mavquad sim: sysid 1, ..." once it is up
+        if not started.startswith("mavquad sim: sysid"):
+            print(f"mavquad demo: the vehicle did not start: {started.strip() or 'no output'}", file=sys.stderr)
+            return 2
+        # keep the vehicle's pipe drained (its warnings would otherwise fill it and block it)
+        threading.Thread(target=vehicle.stdout.read, daemon=True).start()
         fly = [sys.executable, str(scripts / "fly_mission.py"), "--url", f"udpin://127.0.0.1:{port}",
                "--log", str(out / "telemetry.csv"), "--summary", str(out / "summary.json"),
                "--save-mission", str(out / "mission.plan"), "--timeout", "20",

@@ -91,3 +91,12 @@ def test_sigterm_stops_cleanly_with_stats():
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=10)
     assert proc.returncode == 0 and "stopped at t =" in out
+
+
+def test_demo_with_a_bad_vehicle_file_is_one_line(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[vehicle]\nname = 1\n")
+    r = subprocess.run([sys.executable, "-m", "mavquad", "demo", "--params", str(bad), "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=30, cwd=ROOT)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [f"mavquad: {bad}: vehicle.name: expected a string, got 1"]
