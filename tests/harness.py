@@ -48,6 +48,10 @@ def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 1
         line = proc.stdout.readline()  # the start line names the bound port
         match = re.search(r"udp [\d.]+:(\d+)", line)
         assert match, f"vehicle did not start: {line}{proc.stdout.read() if proc.poll() is not None else ''}"
+        out: list[str] = []
+        drain = threading.Thread(target=lambda: out.extend(proc.stdout or []), daemon=True)  # never a full pipe
+        drain.start()
+        proc.output, proc.drain = out, drain  # type: ignore[attr-defined]
         yield proc, int(match.group(1)), gcs_port
     finally:
         proc.terminate()

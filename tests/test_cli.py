@@ -89,8 +89,9 @@ def test_param_file_loaded_at_start_and_saved_on_storage_command(tmp_path: Path)
 def test_sigterm_stops_cleanly_with_stats():
     with vehicle_process() as (proc, _, _):
         proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=10)
-    assert proc.returncode == 0 and "stopped at t =" in out
+        proc.wait(timeout=10)
+        proc.drain.join(timeout=5)
+    assert proc.returncode == 0 and "stopped at t =" in "".join(proc.output)
 
 
 def test_demo_with_a_bad_vehicle_file_is_one_line(tmp_path: Path):
