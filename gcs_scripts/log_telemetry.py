@@ -33,7 +33,7 @@ def mavsdk_logging(verbose: bool) -> None:
     """Route MAVSDK's own log to stderr: everything if ``verbose``, else warnings and errors only."""
     from mavsdk.logging import LogLevel, log_subscribe
 
-    def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
+    def handler(level: LogLevel, message: str, _file: str | None, _line: int) -> bool:
         if verbose or level >= LogLevel.WARN:
             print(f"mavsdk {level.name.lower()}: {message}", file=sys.stderr)
         return True

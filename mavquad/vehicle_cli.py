@@ -108,7 +108,7 @@ def run_vehicle(args: argparse.Namespace) -> int:
     server = VehicleServer(ap, link, PacedClock(args.speedup), save_params_to=args.save_params)
     stop = {"now": False}
 
-    def _stop(signum: int, frame: object) -> None:
+    def _stop(_signum: int, _frame: object) -> None:
         stop["now"] = True
 
     signal.signal(signal.SIGINT, _stop)

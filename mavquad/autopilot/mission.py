@@ -36,7 +36,3 @@ class MissionItem:
     acceptance_radius_m: float = 0.0  # 0: the NAV_ACC_RAD parameter
     yaw_rad: float = math.nan  # NaN: keep / face along the leg
     speed_m_s: float = math.nan  # CHANGE_SPEED only; NaN: back to the default
-
-    @property
-    def is_position(self) -> bool:
-        return self.nav in (Nav.WAYPOINT, Nav.TAKEOFF, Nav.LAND, Nav.LOITER_TIME)

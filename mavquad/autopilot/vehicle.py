@@ -72,6 +72,7 @@ class Autopilot:
         if old is not None:
             self.flight.steps, self.flight.t_s = old.steps, old.t_s
         self._k_rotor = vehicle.rotor.torque_factor
+        self._stopped = np.zeros(4)  # disarmed: one array, not one per tick
         self._idle = self.model.spins * IDLE_FRACTION * vehicle.hover_rotor_speed_rad_s()
 
     def _reset_navigation(self) -> None:
@@ -96,10 +97,6 @@ class Autopilot:
     @property
     def x(self) -> FloatArray:
         return self.flight.x
-
-    @property
-    def setpoint(self) -> Setpoint:
-        return self._sp
 
     @property
     def landed(self) -> Landed:
@@ -394,7 +391,7 @@ class Autopilot:
     # ----------------------------------------------------------------- stepping
     def _rotor_command(self, x: FloatArray, sp: Setpoint) -> FloatArray:
         if not self.armed:
-            return np.zeros(4)
+            return self._stopped
         if self.flight.on_ground and not self._wants_air:
             return self._idle
         return self.controller(x, sp)

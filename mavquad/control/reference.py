@@ -70,10 +70,6 @@ class WaypointReference:
                                 (d0 * rate, d1 * rate, d2 * rate), y0 + (y1 - y0) * blend, (y1 - y0) * rate)
         return Setpoint(knots[-1][1], yaw_rad=knots[-1][2])
 
-    @property
-    def end_time(self) -> float:
-        return self.knots[-1][0]
-
 
 def neu_to_ned(p: Vec3) -> Vec3:
     """(North, East, Up) -> (North, East, Down)."""
