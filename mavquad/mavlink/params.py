@@ -73,6 +73,9 @@ class ParamProtocol:
         self.srv.send(self.srv.link.encoder.param_error_encode(
             msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], index, code), addr)
 
+    def tick(self, wall_s: float) -> None:
+        """The parameter protocol has no timeouts of its own."""
+
     def on_list(self, msg: m.MAVLink_message, addr: Address) -> None:
         for i in range(len(self.table)):
             self._value(i, addr)

@@ -12,6 +12,7 @@ import logging
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 from mavquad.autopilot.modes import Outcome
 from mavquad.autopilot.vehicle import Autopilot
@@ -38,6 +39,31 @@ _SEVERITY = {"emergency": m.MAV_SEVERITY_EMERGENCY, "critical": m.MAV_SEVERITY_C
 Handler = Callable[[m.MAVLink_message, Address], None]
 
 
+class Service(Protocol):
+    """A MAVLink microservice: the messages it handles and a wall-clock tick (timeouts, streams).
+
+    Each service is its own module and talks to the vehicle through the server it is built with
+    (``srv.ap``, ``srv.send``, ``srv.statustext``); it is listed once in :data:`SERVICES`.
+    """
+
+    handlers: dict[str, Handler]
+
+    def tick(self, wall_s: float) -> None:
+        """Called once per loop iteration, after the simulation slice."""
+        ...
+
+
+@runtime_checkable
+class SimRecorder(Protocol):
+    """A service that also looks at every simulation tick (flight logs); keep it cheap."""
+
+    def on_sim_tick(self) -> None: ...
+
+
+ServiceFactory = Callable[["VehicleServer"], Service]
+SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol)
+
+
 class VehicleServer:
     """One autopilot on one MAVLink link, paced by one clock."""
 
@@ -47,12 +73,12 @@ class VehicleServer:
         self.clock = clock
         self.save_params_to = save_params_to
         self.streams = Streams()
-        self.mission = MissionProtocol(self)
-        self.params = ParamProtocol(self)
+        self.services: list[Service] = [factory(self) for factory in SERVICES]
         self.handlers: dict[str, Handler] = {
-            "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "PING": self._on_ping,
-            **self.mission.handlers, **self.params.handlers,
-        }
+            "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "PING": self._on_ping}
+        for service in self.services:
+            self.handlers.update(service.handlers)
+        self._sim_hooks = [s.on_sim_tick for s in self.services if isinstance(s, SimRecorder)]
         self._hb_sim = -math.inf
         self._hb_wall = -math.inf
         self._state = (ap.armed, ap.mode)
@@ -169,12 +195,16 @@ class VehicleServer:
         ap = self.ap
         while ap.t_s + 0.5 * ap.tick_s <= target:
             ap.tick()
+            for hook in self._sim_hooks:
+                hook()
             self._after_change()
             self._stream()
             if self.clock.wall_s() - wall > SLICE_S:
                 break
         self._stream()
-        self.mission.tick(self.clock.wall_s())
+        now = self.clock.wall_s()
+        for service in self.services:
+            service.tick(now)
         self.link.prune(wall)
 
     def serve(self, should_stop: Callable[[], bool], until_sim_s: float = math.inf) -> None:
