@@ -57,6 +57,10 @@ class Autopilot:
         self.armed = False
         self.mode = Mode.HOLD
         self.crashed: EndReason | None = None
+        self.epoch_unix_s = 0.0  # wall time (Unix s) at simulated t = 0; set by whoever runs the clock
+        self.flight_number = 0  # arming count since boot (FLIGHT_INFORMATION, log names)
+        self.armed_at_s: float | None = None  # simulated time of the last arming, None when disarmed
+        self.takeoff_at_s: float | None = None  # simulated time the last flight left the ground
         self._build(hover_state())
         self._reset_navigation()
 
@@ -144,6 +148,8 @@ class Autopilot:
             return denied("Arming denied: battery empty")
         self.armed = True
         self._landed_time = None
+        self.flight_number += 1
+        self.armed_at_s, self.takeoff_at_s = self.t_s, None
         self._say("Armed")
         return OK
 
@@ -156,6 +162,7 @@ class Autopilot:
         self._wants_air = False
         self._descending = False
         self.mode = Mode.HOLD
+        self.armed_at_s = None
         self._say("Disarmed")
         return OK
 
@@ -446,10 +453,12 @@ class Autopilot:
             return
         self._navigate(self.tick_s)
         end = self.flight.tick(self._sp)
+        if self.takeoff_at_s is None and self.armed and not self.flight.on_ground:
+            self.takeoff_at_s = self.t_s
         self.battery.drain(self.rotor_power_w() if self.armed else 0.0, self.tick_s)
         if end is not None:
             self.crashed = end
-            self.armed = False
+            self.armed, self.armed_at_s = False, None
             self._wants_air = False
             self._say(f"Vehicle crashed: {end.value} at t = {self.t_s:.2f} s", "critical")
             return

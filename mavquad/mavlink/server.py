@@ -67,11 +67,14 @@ SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol)
 class VehicleServer:
     """One autopilot on one MAVLink link, paced by one clock."""
 
-    def __init__(self, ap: Autopilot, link: MavLink, clock: Clock, *, save_params_to: Path | None = None) -> None:
+    def __init__(self, ap: Autopilot, link: MavLink, clock: Clock, *, save_params_to: Path | None = None,
+                 log_dir: Path | None = None) -> None:
         self.ap = ap
         self.link = link
         self.clock = clock
         self.save_params_to = save_params_to
+        self.log_dir = log_dir  # flight logs (ULog) are written and served from here; None: no logs
+        ap.epoch_unix_s = clock.unix_s() - ap.t_s
         self.streams = Streams()
         self.services: list[Service] = [factory(self) for factory in SERVICES]
         self.handlers: dict[str, Handler] = {
