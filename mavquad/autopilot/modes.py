@@ -9,11 +9,19 @@ __all__ = ["OK", "Landed", "MissionState", "Mode", "Outcome", "Verdict", "denied
 
 
 class Mode(enum.Enum):
+    """Flight modes; the first five are the navigator's, the rest are flight tasks (``autopilot.tasks``)."""
+
     HOLD = "hold"
     TAKEOFF = "takeoff"
     MISSION = "mission"
     RTL = "rtl"
     LAND = "land"
+    OFFBOARD = "offboard"
+    POSCTL = "position"
+    ALTCTL = "altitude"
+    STABILIZED = "stabilized"
+    ORBIT = "orbit"
+    FOLLOW_ME = "follow_me"
 
 
 class Landed(enum.Enum):

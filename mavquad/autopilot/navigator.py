@@ -3,8 +3,9 @@
 The controllers track position + velocity setpoints; a target that jumps would saturate them.
 :class:`PathFollower` moves the setpoint along the straight line to the target with a
 trapezoidal speed profile (accelerate, cruise, brake to stop at the target), horizontal and
-vertical speed limited separately, and turns the heading at a bounded rate. Plain floats: it
-runs at the controller rate.
+vertical speed limited separately, and turns the heading at a bounded rate. A hold brakes at the
+acceleration limit to :meth:`PathFollower.stopping_point` and stays there (PX4's braking in
+Hold/Pause), instead of stopping the setpoint dead. Plain floats: it runs at the controller rate.
 """
 
 from __future__ import annotations
@@ -36,11 +37,17 @@ class PathFollower:
     def __init__(self, pos_ned: Vec3, yaw_rad: float) -> None:
         self.reset(pos_ned, yaw_rad)
 
-    def reset(self, pos_ned: Vec3, yaw_rad: float) -> None:
-        """Jump to ``pos_ned`` at rest (used when a mode starts from where the vehicle is)."""
+    def reset(self, pos_ned: Vec3, yaw_rad: float, vel_ned: Vec3 = (0.0, 0.0, 0.0)) -> None:
+        """Jump to ``pos_ned`` moving at ``vel_ned`` (a mode starting from where the vehicle is)."""
         self.pos: Vec3 = (float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2]))
-        self.vel: Vec3 = (0.0, 0.0, 0.0)
+        self.vel: Vec3 = (float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]))
         self.yaw = float(yaw_rad)
+
+    def stopping_point(self, accel_m_s2: float) -> Vec3:
+        """Where the setpoint comes to rest braking at ``accel_m_s2``: pos + v |v| / (2 a)."""
+        (px, py, pz), (vx, vy, vz) = self.pos, self.vel
+        k = math.sqrt(vx * vx + vy * vy + vz * vz) / (2.0 * accel_m_s2)
+        return (px + vx * k, py + vy * k, pz + vz * k)
 
     def update(self, target: Vec3, yaw_target: float | None, limits: Limits, dt: float) -> Setpoint:
         """Advance towards ``target`` (and heading ``yaw_target``, None = keep) and return the setpoint."""

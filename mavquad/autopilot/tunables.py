@@ -58,6 +58,14 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("NAV_ACC_RAD", False, 1.0, 0.05, 50.0, "nav", "acceptance_m", "default acceptance radius, m"),
     Tunable("MIS_YAW_ERR", False, 12.0, 1.0, 90.0, "nav", "yaw_err_deg", "heading error accepted at a waypoint, deg"),
     Tunable("COM_DISARM_LAND", False, 2.0, 0.0, 20.0, "nav", "disarm_land_s", "disarm this long after landing, s"),
+    # flight tasks: limits shared by offboard, manual, orbit and follow-me (PX4 names and defaults)
+    Tunable("MPC_THR_HOVER", False, 0.5, 0.1, 0.8, "nav", "thr_hover", "normalised thrust that hovers (m g), 0..1"),
+    Tunable("MPC_TILTMAX_AIR", False, 45.0, 20.0, 89.0, "nav", "tilt_max_deg", "tilt limit in flight, deg"),
+    Tunable("MPC_MAN_TILT_MAX", False, 35.0, 1.0, 90.0, "nav", "man_tilt_deg", "stick tilt at full deflection, deg"),
+    Tunable("MPC_MAN_Y_MAX", False, 150.0, 0.0, 400.0, "nav", "man_yaw_deg_s", "stick yaw rate at full, deg/s"),
+    Tunable("MPC_VEL_MANUAL", False, 10.0, 3.0, 20.0, "nav", "man_vel_m_s", "stick speed at full (POSCTL), m/s"),
+    Tunable("MPC_XY_VEL_MAX", False, 12.0, 0.0, 20.0, "nav", "xy_vel_max_m_s", "horizontal speed limit, m/s"),
+    Tunable("MPC_ACC_HOR_MAX", False, 5.0, 2.0, 15.0, "nav", "acc_hor_max_m_s2", "horizontal accel limit, m/s^2"),
     # airframe and model (between flights)
     Tunable("SIM_MODEL", True, _N, 1, 2, "airframe", "model", "1 = Model 1 (simple), 2 = Model 2 (full)"),
     Tunable("SIM_FLAPPING", True, _N, 0, 1, "airframe", "flapping", "Model 2 blade flapping on/off"),

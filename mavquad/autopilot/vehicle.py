@@ -1,7 +1,8 @@
 """The simulated vehicle's autopilot: arming, flight modes, navigation, missions, tunables, battery.
 
-It owns a :class:`mavquad.simulate.Flight` (model + controller + contact) and turns modes and
-mission items into setpoints with a :class:`PathFollower`. Commands return a
+It owns a :class:`mavquad.simulate.Flight` (model + controller + contact) and turns the AUTO modes
+and mission items into setpoints with a :class:`PathFollower`; every other mode is a flight task
+(:mod:`mavquad.autopilot.tasks`) fed by the input streams (offboard setpoints, sticks, a target). Commands return a
 :class:`Verdict` with a reason; the MAVLink layer maps them to MAV_RESULT codes. Everything runs
 on simulation time, advanced one controller period per :meth:`Autopilot.tick`; nothing here reads a
 clock or touches the network.
@@ -16,9 +17,11 @@ import numpy as np
 
 from mavquad.autopilot import airframe
 from mavquad.autopilot.battery import Battery
+from mavquad.autopilot.inputs import InputStream
 from mavquad.autopilot.mission import MissionItem, Nav
 from mavquad.autopilot.modes import OK, Landed, MissionState, Mode, Outcome, Verdict, denied
 from mavquad.autopilot.navigator import Limits, PathFollower
+from mavquad.autopilot.tasks import TASKS, FlightTask
 from mavquad.autopilot.tunables import TunableError, by_name
 from mavquad.control.controllers import build_controller
 from mavquad.control.reference import Setpoint, wrap_pi
@@ -55,7 +58,11 @@ class Autopilot:
         self.mission_current = 0
         self.mission_state = MissionState.NO_MISSION
         self.armed = False
-        self.mode = Mode.HOLD
+        self._task: FlightTask | None = None
+        self._mode = Mode.HOLD
+        self.offboard_in: InputStream[object] = InputStream()  # offboard setpoints (autopilot.tasks.offboard)
+        self.manual_in: InputStream[object] = InputStream()  # stick inputs (autopilot.tasks.manual)
+        self.target_in: InputStream[object] = InputStream()  # follow-me target (autopilot.tasks.follow_me)
         self.crashed: EndReason | None = None
         self.epoch_unix_s = 0.0  # wall time (Unix s) at simulated t = 0; set by whoever runs the clock
         self.flight_number = 0  # arming count since boot (FLIGHT_INFORMATION, log names)
@@ -76,6 +83,7 @@ class Autopilot:
         if old is not None:
             self.flight.steps, self.flight.t_s = old.steps, old.t_s
         self._k_rotor = vehicle.rotor.torque_factor
+        self._weight_n = vehicle.mass_kg * vehicle.gravity_m_s2
         self._stopped = np.zeros(4)  # disarmed: one array, not one per tick
         self._idle = self.model.spins * IDLE_FRACTION * vehicle.hover_rotor_speed_rad_s()
 
@@ -95,6 +103,25 @@ class Autopilot:
 
     # ----------------------------------------------------------------- queries
     @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    @mode.setter
+    def mode(self, mode: Mode) -> None:
+        """Every mode change goes through here: leaving a flight task hands the follower the vehicle's motion."""
+        if self._task is not None and mode is not self._task.mode:
+            self._task = None
+            x = self.x
+            self.follower.reset((x[0], x[1], x[2]), x[5], (x[6], x[7], x[8]))
+            self._wants_air = self.armed and self.in_air
+        self._mode = mode
+
+    @property
+    def task(self) -> FlightTask | None:
+        """The flight task flying the vehicle, None in the AUTO modes."""
+        return self._task
+
+    @property
     def t_s(self) -> float:
         return self.flight.t_s
 
@@ -104,6 +131,8 @@ class Autopilot:
 
     @property
     def landed(self) -> Landed:
+        if self._task is not None:
+            return Landed.ON_GROUND if self.flight.on_ground else Landed.IN_AIR
         if self.flight.on_ground and not (self.armed and self._wants_air):
             return Landed.ON_GROUND
         if self.flight.on_ground or (self.mode is Mode.TAKEOFF and self.x[2] > self._target[2] + 0.5):
@@ -114,10 +143,23 @@ class Autopilot:
     def in_air(self) -> bool:
         return not self.flight.on_ground
 
+    @property
+    def hover_thrust_n(self) -> float:
+        """Collective thrust that holds the vehicle's weight, m g (N)."""
+        return self._weight_n
+
+    def thrust_n(self, normalised: float) -> float:
+        """Collective thrust (N) for a normalised 0..1 command, linear with MPC_THR_HOVER hovering (PX4)."""
+        return max(0.0, min(1.0, normalised)) * self._weight_n / self.values["MPC_THR_HOVER"]
+
     def rotor_power_w(self) -> float:
         """Aerodynamic shaft power of all rotors, k |w|^3 summed (W)."""
         w = self.flight.w
         return self._k_rotor * (abs(w[0]) ** 3 + abs(w[1]) ** 3 + abs(w[2]) ** 3 + abs(w[3]) ** 3)
+
+    def limits(self) -> Limits:
+        """The navigator's speed and acceleration limits as the parameters say now."""
+        return self._limits()
 
     def _limits(self) -> Limits:
         """The follower's limits; rebuilt only when a parameter, the speed or the descent changes."""
@@ -168,6 +210,10 @@ class Autopilot:
 
     def set_mode(self, mode: Mode) -> Outcome:
         """Switch mode the way PX4 does for DO_SET_MODE."""
+        factory = TASKS.get(mode)
+        if factory is not None:
+            task = factory(self)
+            return task if isinstance(task, Outcome) else self.start_task(task)
         if mode is Mode.HOLD:
             return self.hold()
         if mode is Mode.MISSION:
@@ -176,7 +222,22 @@ class Autopilot:
             return self.return_to_launch()
         if mode is Mode.LAND:
             return self.land()
-        return self.takeoff()
+        if mode is Mode.TAKEOFF:
+            return self.takeoff()
+        return denied(f"Mode {mode.value} needs its own command")
+
+    def start_task(self, task: FlightTask) -> Outcome:
+        """Hand the vehicle to ``task`` (a mode of :mod:`mavquad.autopilot.tasks`)."""
+        if self.crashed is not None:
+            return denied(f"Mode {task.mode.value} denied: vehicle crashed")
+        if self.mode is Mode.MISSION and self.mission_state is MissionState.ACTIVE:
+            self.mission_state = MissionState.PAUSED
+        self.mode = task.mode  # leaves any previous task first
+        self._task = task
+        self._wants_air = self.armed
+        self._descending = False
+        self._landed_time = None
+        return OK
 
     def hold(self) -> Outcome:
         if self.mode is Mode.MISSION and self.mission_state is MissionState.ACTIVE:
@@ -187,8 +248,8 @@ class Autopilot:
         return OK
 
     def _hold_here(self) -> None:
-        p = self.follower.pos
-        self._target = (p[0], p[1], p[2])
+        """Brake at the acceleration limit and hold where the setpoint stops (PX4 Hold/Pause)."""
+        self._target = self.follower.stopping_point(self._limits().accel_m_s2)
         self._yaw_target = None
 
     def takeoff(self, alt_rel_m: float | None = None) -> Outcome:
@@ -404,6 +465,13 @@ class Autopilot:
         return self.controller(x, sp)
 
     def _navigate(self, dt: float) -> None:
+        task = self._task
+        if task is not None:
+            lost = task.input_lost(self)
+            if lost is None:
+                self._sp = task.update(self, dt)
+                return
+            self._fall_back(*lost)
         if self.mode is Mode.MISSION:
             self._mission_tick()
         elif self.mode is Mode.TAKEOFF and self._reached(self._target, 0.5, math.nan):
@@ -412,6 +480,13 @@ class Autopilot:
         elif self.mode is Mode.RTL:
             self._rtl_tick()
         self._sp = self.follower.update(self._target, self._yaw_target, self._limits(), dt)
+
+    def _fall_back(self, mode: Mode, reason: str) -> None:
+        """A task's input is lost: switch to ``mode``, or Hold when that mode is not available (PX4's fallback)."""
+        self._say(reason, "warning")
+        for fallback in (mode, Mode.HOLD):
+            if self.set_mode(fallback).ok:
+                return
 
     def _rtl_tick(self) -> None:
         if self._rtl_phase == 0 and self._reached(self._target, 0.5, math.nan):
@@ -424,7 +499,14 @@ class Autopilot:
     def _update_landing(self) -> None:
         on_ground = self.flight.on_ground
         self._ground_time = self._ground_time + self.tick_s if on_ground else 0.0
-        if self._descending and self._ground_time >= LANDED_CONFIRM_S:
+        if self._task is not None:  # a task keeps its mode on the ground; the land detector only disarms
+            if not on_ground:
+                self._landed_time = None
+            elif (self._landed_time is None and self.takeoff_at_s is not None
+                  and self._ground_time >= LANDED_CONFIRM_S):
+                self._landed_time = self.t_s
+                self._say("Landing detected")
+        elif self._descending and self._ground_time >= LANDED_CONFIRM_S:
             self._descending = False
             self._wants_air = False
             self._landed_time = self.t_s

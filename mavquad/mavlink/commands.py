@@ -3,7 +3,9 @@
 A handler gets a :class:`Command` (both encodings normalised: params 1..7 as floats, plus
 lat/lon/alt for position commands with their frame) and returns a MAV_RESULT and an optional
 reason, which the server sends as STATUSTEXT. Unknown commands are MAV_RESULT_UNSUPPORTED;
-parameters out of range are MAV_RESULT_DENIED; NaN where MAVLink means "default" is the default.
+parameters out of range are MAV_RESULT_DENIED; NaN where MAVLink means "default" or "unchanged" is
+that (:func:`optional`), NaN or an infinity anywhere else is DENIED (:class:`BadParam`), and a
+handler that raises anyway is MAV_RESULT_FAILED: every command gets exactly one answer.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from mavquad.mavlink.link import mavlink2 as m
 if TYPE_CHECKING:
     from mavquad.mavlink.server import VehicleServer
 
-__all__ = ["HANDLERS", "Command", "handle"]
+__all__ = ["HANDLERS", "BadParam", "Command", "handle", "integer", "number", "optional"]
 
 FORCE_MAGIC = 21196.0  # param2 of COMPONENT_ARM_DISARM that forces it
 _RESULT = {Verdict.ACCEPTED: m.MAV_RESULT_ACCEPTED, Verdict.DENIED: m.MAV_RESULT_DENIED,
@@ -59,16 +61,39 @@ Result = tuple[int, str]
 Handler = Callable[["VehicleServer", Command], Result]
 
 
+class BadParam(ValueError):
+    """A parameter the command cannot take; the message is the reason sent back (DENIED)."""
+
+
+def optional(v: float, what: str) -> float | None:
+    """None for NaN (MAVLink's "default/unchanged"), ``v`` if finite; an infinity is :class:`BadParam`."""
+    if math.isnan(v):
+        return None
+    if math.isinf(v):
+        raise BadParam(f"{what} must be finite, got {v}")
+    return v
+
+
+def number(v: float, what: str) -> float:
+    """``v`` if finite, else :class:`BadParam`."""
+    if not math.isfinite(v):
+        raise BadParam(f"{what} must be a finite number, got {v}")
+    return v
+
+
+def integer(v: float, what: str, lo: int, hi: int) -> int:
+    """``v`` as an int in [lo, hi], else :class:`BadParam`."""
+    if not math.isfinite(v) or v != int(v) or not lo <= v <= hi:
+        raise BadParam(f"{what} must be an integer in {lo}..{hi}, got {v}")
+    return int(v)
+
+
 def _from(outcome: Outcome) -> Result:
     return _RESULT[outcome.verdict], outcome.reason
 
 
 def _denied(reason: str) -> Result:
     return m.MAV_RESULT_DENIED, reason
-
-
-def _finite(v: float) -> bool:
-    return not math.isnan(v) and not math.isinf(v)
 
 
 def arm_disarm(srv: VehicleServer, c: Command) -> Result:
@@ -81,11 +106,13 @@ def arm_disarm(srv: VehicleServer, c: Command) -> Result:
 
 
 def set_mode(srv: VehicleServer, c: Command) -> Result:
-    if not int(c.p[0]) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+    if not integer(c.p[0], "Set mode: base mode", 0, 255) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return _denied("Set mode: only PX4 custom modes are supported")
-    mode = MODE_OF_PX4.get((int(c.p[1]), int(c.p[2])))
+    main = integer(c.p[1], "Set mode: main mode", 0, 255)
+    sub = integer(c.p[2], "Set mode: sub mode", 0, 255) if not math.isnan(c.p[2]) else 0
+    mode = MODE_OF_PX4.get((main, sub))
     if mode is None:
-        return _denied(f"Set mode: mode {int(c.p[1])}/{int(c.p[2])} not available (AUTO modes only)")
+        return _denied(f"Set mode: PX4 mode {main}/{sub} not available")
     return _from(srv.ap.set_mode(mode))
 
 
@@ -95,7 +122,7 @@ def _relative_alt(srv: VehicleServer, c: Command, alt: float) -> float:
 
 
 def takeoff(srv: VehicleServer, c: Command) -> Result:
-    if not _finite(c.alt):
+    if optional(c.alt, "Takeoff: altitude") is None:
         return _from(srv.ap.takeoff(None))
     if c.frame not in AMSL_FRAMES + RELATIVE_FRAMES:
         return _denied(f"Takeoff: frame {c.frame} not supported")
@@ -111,8 +138,9 @@ def return_to_launch(srv: VehicleServer, c: Command) -> Result:
 
 
 def mission_start(srv: VehicleServer, c: Command) -> Result:
-    first = int(c.p[0]) if _finite(c.p[0]) and c.p[0] > 0 else None
-    return _from(srv.ap.start_mission(first))
+    first = optional(c.p[0], "Mission start: first item")
+    start = 0 if first is None else integer(first, "Mission start: first item", 0, 0xFFFF)
+    return _from(srv.ap.start_mission(start or None))  # 0: carry on from the current item
 
 
 def reposition(srv: VehicleServer, c: Command) -> Result:
@@ -124,21 +152,22 @@ def reposition(srv: VehicleServer, c: Command) -> Result:
             return _denied(f"Reposition: latitude/longitude out of range ({c.lat}, {c.lon})")
         north, east = ap.home.to_local(c.lat, c.lon)
     down = x[2]
-    if _finite(c.alt):
+    if optional(c.alt, "Reposition: altitude") is not None:
         if c.frame not in AMSL_FRAMES + RELATIVE_FRAMES:
             return _denied(f"Reposition: frame {c.frame} not supported")
         down = -_relative_alt(srv, c, c.alt)
-    if _finite(c.p[0]) and c.p[0] > 0:
-        out = ap.change_speed(c.p[0])
+    speed = optional(c.p[0], "Reposition: speed")
+    yaw = optional(c.p[3], "Reposition: yaw")
+    if speed is not None and speed > 0:
+        out = ap.change_speed(speed)
         if not out.ok:
             return _from(out)
-    yaw = c.p[3] if _finite(c.p[3]) else None
     return _from(ap.goto(north, east, down, yaw))
 
 
 def change_speed(srv: VehicleServer, c: Command) -> Result:
     speed = c.p[1]
-    if speed == -1.0 or math.isnan(speed):
+    if speed == -1.0 or optional(speed, "Change speed: speed") is None:
         return m.MAV_RESULT_ACCEPTED, ""
     if speed == -2.0:
         return _from(srv.ap.change_speed(None))
@@ -154,16 +183,14 @@ def pause_continue(srv: VehicleServer, c: Command) -> Result:
 
 
 def set_mission_current(srv: VehicleServer, c: Command) -> Result:
-    if not _finite(c.p[0]):
-        return _denied("Set mission current: param1 must be a sequence number")
-    return _from(srv.set_mission_current(int(c.p[0])))
+    return _from(srv.set_mission_current(integer(c.p[0], "Set mission current: sequence", 0, 0xFFFF)))
 
 
 def request_message(srv: VehicleServer, c: Command) -> Result:
-    msg_id = int(c.p[0]) if _finite(c.p[0]) else -1
-    if not srv.send_message(msg_id):
-        return _denied(f"Request message: message {msg_id} not available")
-    return m.MAV_RESULT_ACCEPTED, ""
+    """A message the vehicle does not have is DENIED without a STATUSTEXT: MAVSDK asks for several
+    (COMPONENT_METADATA, ...) on every connection, and each ground station would show a warning."""
+    msg_id = integer(c.p[0], "Request message: message id", 0, 0xFFFFFF)
+    return (m.MAV_RESULT_ACCEPTED, "") if srv.send_message(msg_id) else (m.MAV_RESULT_DENIED, "")
 
 
 def request_capabilities(srv: VehicleServer, c: Command) -> Result:
@@ -172,8 +199,8 @@ def request_capabilities(srv: VehicleServer, c: Command) -> Result:
 
 
 def set_message_interval(srv: VehicleServer, c: Command) -> Result:
-    msg_id = int(c.p[0]) if _finite(c.p[0]) else -1
-    interval = c.p[1] if _finite(c.p[1]) else 0.0
+    msg_id = integer(c.p[0], "Message interval: message id", 0, 0xFFFFFF)
+    interval = number(c.p[1], "Message interval: interval")
     if 0 < interval < 1000:
         return _denied(f"Message interval {interval} us is faster than 1 kHz")
     if not srv.streams.set_interval(msg_id, interval, srv.ap.t_s):
@@ -182,7 +209,7 @@ def set_message_interval(srv: VehicleServer, c: Command) -> Result:
 
 
 def get_message_interval(srv: VehicleServer, c: Command) -> Result:
-    msg_id = int(c.p[0]) if _finite(c.p[0]) else -1
+    msg_id = integer(c.p[0], "Get message interval: message id", 0, 0xFFFFFF)
     srv.send_after_ack(srv.link.encoder.message_interval_encode(msg_id, srv.streams.interval_us(msg_id)))
     return m.MAV_RESULT_ACCEPTED, ""
 
@@ -223,9 +250,12 @@ HANDLERS: dict[int, Handler] = {
 
 
 def handle(srv: VehicleServer, c: Command) -> Result:
-    """Run the handler for ``c`` (MAV_RESULT_UNSUPPORTED if there is none)."""
+    """Run the handler for ``c`` (UNSUPPORTED if there is none, DENIED for a :class:`BadParam`)."""
     handler = HANDLERS.get(c.command)
     if handler is None:
         return m.MAV_RESULT_UNSUPPORTED, ""
-    return handler(srv, c)
+    try:
+        return handler(srv, c)
+    except BadParam as exc:
+        return _denied(str(exc))
 

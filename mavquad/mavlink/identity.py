@@ -1,9 +1,10 @@
 """Who the vehicle claims to be on the wire: a PX4 quadrotor, its mode encoding and capabilities.
 
-PX4 custom mode: ``custom_mode = main << 16 | sub << 24`` (px4_custom_mode.h). The autopilot's
-own :class:`Mode` maps onto AUTO sub-modes; MAVSDK's hold, mission, RTL, land and takeoff all
-use these. Manual, position, offboard and the other PX4 modes are not implemented (no RC, no
-offboard) and DO_SET_MODE to them is DENIED.
+PX4 custom mode: ``custom_mode = main << 16 | sub << 24`` (px4_custom_mode.h). Every autopilot
+:class:`Mode` has its PX4 (main, sub) pair: the AUTO sub-modes (hold = LOITER, mission, RTL, land,
+takeoff, follow target), POSCTL (orbit is its sub-mode 1, as in PX4), ALTCTL, STABILIZED and
+OFFBOARD. PX4's MANUAL, ACRO, RATTITUDE and the other AUTO sub-modes are not implemented and
+DO_SET_MODE to them is DENIED.
 """
 
 from __future__ import annotations
@@ -12,11 +13,15 @@ from mavquad.autopilot.modes import Mode
 from mavquad.autopilot.vehicle import Autopilot
 from mavquad.mavlink.link import mavlink2 as m
 
-__all__ = ["CAPABILITIES", "MODE_OF_PX4", "base_mode", "custom_mode", "system_status"]
+__all__ = ["CAPABILITIES", "MODE_OF_PX4", "PX4_MODE", "base_mode", "custom_mode", "system_status"]
 
-PX4_MAIN_AUTO = 4
-_PX4_SUB = {Mode.TAKEOFF: 2, Mode.HOLD: 3, Mode.MISSION: 4, Mode.RTL: 5, Mode.LAND: 6}
-MODE_OF_PX4: dict[tuple[int, int], Mode] = {(PX4_MAIN_AUTO, sub): mode for mode, sub in _PX4_SUB.items()}
+PX4_MODE: dict[Mode, tuple[int, int]] = {  # (main, sub)
+    Mode.ALTCTL: (2, 0), Mode.POSCTL: (3, 0), Mode.ORBIT: (3, 1),
+    Mode.TAKEOFF: (4, 2), Mode.HOLD: (4, 3), Mode.MISSION: (4, 4), Mode.RTL: (4, 5), Mode.LAND: (4, 6),
+    Mode.FOLLOW_ME: (4, 8), Mode.OFFBOARD: (6, 0), Mode.STABILIZED: (7, 0),
+}
+MODE_OF_PX4: dict[tuple[int, int], Mode] = {pair: mode for mode, pair in PX4_MODE.items()}
+_CUSTOM = {mode: main << 16 | sub << 24 for mode, (main, sub) in PX4_MODE.items()}
 
 CAPABILITIES = (m.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | m.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -28,7 +33,7 @@ SENSORS = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | 
 
 
 def custom_mode(mode: Mode) -> int:
-    return PX4_MAIN_AUTO << 16 | _PX4_SUB[mode] << 24
+    return _CUSTOM[mode]
 
 
 def base_mode(ap: Autopilot) -> int:

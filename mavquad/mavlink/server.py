@@ -148,7 +148,13 @@ class VehicleServer:
         if target_comp not in (0, self.link.compid):
             return
         cmd = commands.Command.from_int(msg) if msg.get_type() == "COMMAND_INT" else commands.Command.from_long(msg)
-        result, reason = commands.handle(self, cmd)
+        try:
+            result, reason = commands.handle(self, cmd)
+        except Exception:  # a handler bug still gets its one ACK, and the vehicle flies on
+            self.link.stats["handler_error"] += 1
+            log.exception("command %d failed", cmd.command)
+            result, reason = m.MAV_RESULT_FAILED, f"Command {cmd.command} failed: internal error"
+            self._deferred.clear()
         self.send(self.link.encoder.command_ack_encode(cmd.command, result, 0, 0, msg.get_srcSystem(),
                                                        msg.get_srcComponent()), addr)
         self._flush_deferred()
