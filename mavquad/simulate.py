@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavquad.control.controllers import Controller
-from mavquad.control.reference import Setpoint
+from mavquad.control.reference import ControlSetpoint, Setpoint
 from mavquad.models import Model, kernels
 from mavquad.state import FloatArray
 
@@ -60,7 +60,7 @@ class Flight:
     """
 
     model: Model
-    controller: Controller | Callable[[FloatArray, Setpoint], FloatArray]
+    controller: Controller | Callable[[FloatArray, ControlSetpoint], FloatArray]
     x: FloatArray
     dt_s: float = 1e-3
     controller_every: int = 1  # physics steps per controller sample
@@ -84,7 +84,7 @@ class Flight:
         """Simulated time of one tick (one controller period)."""
         return self.dt_s * self.controller_every
 
-    def tick(self, sp: Setpoint) -> EndReason | None:
+    def tick(self, sp: ControlSetpoint) -> EndReason | None:
         """Sample the controller towards ``sp`` and advance one controller period; the end reason if it ended."""
         if self.end is not None:
             return self.end

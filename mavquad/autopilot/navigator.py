@@ -3,7 +3,8 @@
 The controllers track position + velocity setpoints; a target that jumps would saturate them.
 :class:`PathFollower` moves the setpoint along the straight line to the target with a
 trapezoidal speed profile (accelerate, cruise, brake to stop at the target), horizontal and
-vertical speed limited separately, and turns the heading at a bounded rate. A hold brakes at the
+vertical speed limited separately, and turns the heading at a bounded rate; its acceleration goes
+to the controller as feed-forward, so the vehicle does not lag the profile. A hold brakes at the
 acceleration limit to :meth:`PathFollower.stopping_point` and stays there (PX4's braking in
 Hold/Pause), instead of stopping the setpoint dead. Plain floats: it runs at the controller rate.
 """
@@ -70,8 +71,10 @@ class PathFollower:
         vx, vy, vz = vx + ax, vy + ay, vz + az
         if dist <= math.sqrt(vx * vx + vy * vy + vz * vz) * dt or dist < 1e-4:
             self.pos, self.vel = (target[0], target[1], target[2]), (0.0, 0.0, 0.0)
+            acc = (0.0, 0.0, 0.0)
         else:
             self.pos, self.vel = (px + vx * dt, py + vy * dt, pz + vz * dt), (vx, vy, vz)
+            acc = (ax / dt, ay / dt, az / dt)
         yaw_rate = 0.0
         if yaw_target is not None:
             err = wrap_pi(yaw_target - self.yaw)
@@ -79,4 +82,4 @@ class PathFollower:
             turn = max(-max_turn, min(max_turn, err))
             self.yaw = wrap_pi(self.yaw + turn)
             yaw_rate = turn / dt if abs(err) > max_turn else 0.0
-        return Setpoint(self.pos, self.vel, self.yaw, yaw_rate)
+        return Setpoint(self.pos, self.vel, self.yaw, yaw_rate, acc)

@@ -24,7 +24,7 @@ from mavquad.autopilot.navigator import Limits, PathFollower
 from mavquad.autopilot.tasks import TASKS, FlightTask
 from mavquad.autopilot.tunables import TunableError, by_name
 from mavquad.control.controllers import build_controller
-from mavquad.control.reference import Setpoint, wrap_pi
+from mavquad.control.reference import ControlSetpoint, Setpoint, wrap_pi
 from mavquad.geo import GeoOrigin
 from mavquad.models import ModelOptions, build_model
 from mavquad.params import ControllerParams, VehicleParams
@@ -99,7 +99,7 @@ class Autopilot:
         self._hold_until: float | None = None
         self._rtl_phase = 0
         self._speed_override: float | None = None
-        self._sp = Setpoint((x[0], x[1], x[2]), yaw_rad=x[5])
+        self._sp: ControlSetpoint = Setpoint((x[0], x[1], x[2]), yaw_rad=x[5])
 
     # ----------------------------------------------------------------- queries
     @property
@@ -189,6 +189,7 @@ class Autopilot:
         if self.battery.remaining <= 0.05 and not force:
             return denied("Arming denied: battery empty")
         self.armed = True
+        self._wants_air = self._task is not None  # a flight task flies whenever armed, as in start_task
         self._landed_time = None
         self.flight_number += 1
         self.armed_at_s, self.takeoff_at_s = self.t_s, None
@@ -457,7 +458,7 @@ class Autopilot:
         self._say("Rebooted: on the ground at home")
 
     # ----------------------------------------------------------------- stepping
-    def _rotor_command(self, x: FloatArray, sp: Setpoint) -> FloatArray:
+    def _rotor_command(self, x: FloatArray, sp: ControlSetpoint) -> FloatArray:
         if not self.armed:
             return self._stopped
         if self.flight.on_ground and not self._wants_air:

@@ -1,5 +1,9 @@
 """Controllers: state + setpoint -> wrench demand (upward thrust N, body FRD moments N m) -> mixer.
 
+A setpoint is a position (``Setpoint``: the whole cascade runs), an attitude with thrust
+(``AttitudeSetpoint``: attitude loop only) or body rates with thrust (``RateSetpoint``: rate loop
+only), as PX4's position, attitude and rate controllers take them; docs/control.md has the laws.
+
 ``PaperPD``: the paper's eq. 8 PD on z and psi, with the position loop of its Fig. 4 (x, y
 through theta_d, phi_d from the corrected eq. 6) and PD on theta, phi. It is written in the
 paper's z-up frame (``mavquad.state.to_paper_frame``); the demand is J * u so that with the
@@ -20,7 +24,7 @@ import numpy as np
 
 from mavquad.control import kernels as ck
 from mavquad.control.mixer import Mixer, build_mixer
-from mavquad.control.reference import Setpoint
+from mavquad.control.reference import AttitudeSetpoint, ControlSetpoint, RateSetpoint, Setpoint
 from mavquad.params import CascadeGains, ControllerParams, PaperPDGains, VehicleParams
 from mavquad.state import FloatArray
 
@@ -33,40 +37,62 @@ class Controller(Protocol):
     @property
     def mixer(self) -> Mixer: ...
 
-    def demand(self, x: FloatArray, sp: Setpoint) -> tuple[FloatArray, float]:
+    def demand(self, x: FloatArray, sp: ControlSetpoint) -> tuple[FloatArray, float]:
         """Body moments (N m, FRD) and upward thrust (N) wanted now."""
         ...
 
-    def __call__(self, x: FloatArray, sp: Setpoint) -> FloatArray:
+    def __call__(self, x: FloatArray, sp: ControlSetpoint) -> FloatArray:
         """Signed rotor speeds (rad/s)."""
         ...
 
 
-def _sp_vector(sp: Setpoint) -> FloatArray:
-    return np.array([*sp.pos_ned, *sp.vel_ned, sp.yaw_rad, sp.yaw_rate_rad_s])
+def _sp_vector(sp: ControlSetpoint) -> tuple[int, FloatArray]:
+    """The kernels' mode and setpoint vector for ``sp`` (layouts in ``control.kernels``)."""
+    if isinstance(sp, Setpoint):
+        return ck.SP_POSITION, np.array([*sp.pos_ned, *sp.vel_ned, sp.yaw_rad, sp.yaw_rate_rad_s, *sp.acc_ned])
+    if isinstance(sp, AttitudeSetpoint):
+        return ck.SP_ATTITUDE, np.array([sp.roll_rad, sp.pitch_rad, sp.yaw_rad, *sp.rate_frd, sp.thrust_n])
+    if isinstance(sp, RateSetpoint):
+        return ck.SP_RATE, np.array([*sp.rate_frd, sp.thrust_n])
+    raise TypeError(f"not a control setpoint: {type(sp).__name__}")
+
+
+def _mixer_slots(m: Mixer) -> list[float]:
+    """``m`` packed as the kernels' constant vectors hold it (``control.kernels.MIXER_SLOTS``)."""
+    return [*m.inverse.ravel(), *m.spins, m.w2_min, m.w2_max]
 
 
 class _Mixed:
-    """Shared tail of every controller: demand -> mixer."""
+    """Shared front of every controller: setpoint dispatch, then its compiled law (``_law``: the demand;
+    ``_law_mixed``: the law and its mixer, one call) on its constant vector ``_k``."""
 
     mixer: Mixer
+    _k: FloatArray
 
-    def _demand(self, x: FloatArray, sp: FloatArray) -> tuple[float, float, float, float]:
+    @staticmethod
+    def _law(x: FloatArray, mode: int, sp: FloatArray, k: FloatArray) -> tuple[float, float, float, float]:
         raise NotImplementedError
 
-    def demand(self, x: FloatArray, sp: Setpoint) -> tuple[FloatArray, float]:
-        mx, my, mz, thrust = self._demand(x, _sp_vector(sp))
+    @staticmethod
+    def _law_mixed(x: FloatArray, mode: int, sp: FloatArray, k: FloatArray) -> FloatArray:
+        raise NotImplementedError
+
+    def demand(self, x: FloatArray, sp: ControlSetpoint) -> tuple[FloatArray, float]:
+        mx, my, mz, thrust = self._law(x, *_sp_vector(sp), self._k)
         return np.array([mx, my, mz]), thrust
 
-    def __call__(self, x: FloatArray, sp: Setpoint) -> FloatArray:
-        mx, my, mz, thrust = self._demand(x, _sp_vector(sp))
-        m = self.mixer
-        return ck.mix(m.inverse, m.spins, m.w2_min, m.w2_max, mx, my, mz, thrust)
+    def __call__(self, x: FloatArray, sp: ControlSetpoint) -> FloatArray:
+        mode, vector = _sp_vector(sp)
+        return self._law_mixed(x, mode, vector, self._k)
 
 
 @dataclass(frozen=True, slots=True)
 class PaperPD(_Mixed):
-    """The paper's PD (eq. 8, Fig. 4, corrected eq. 6); the law is ``control.kernels.paper_pd``."""
+    """The paper's PD (eq. 8, Fig. 4, corrected eq. 6); the law is ``control.kernels.paper_pd``.
+
+    Attitude setpoints drive eq. 8's angle PD directly; rate setpoints its damping alone,
+    M = J kd (w_d - w), so no gain is added (``control.kernels.pd_rate``).
+    """
 
     gains: PaperPDGains
     mass_kg: float
@@ -74,33 +100,36 @@ class PaperPD(_Mixed):
     gravity_m_s2: float
     mixer: Mixer
     _k: FloatArray = field(init=False, repr=False)
+    _law = staticmethod(ck.paper_pd)
+    _law_mixed = staticmethod(ck.paper_pd_rotors)
 
     def __post_init__(self) -> None:
         g = self.gains
         object.__setattr__(self, "_k", np.array([
             g.kp_z, g.kd_z, g.kp_xy, g.kd_xy, g.kp_att, g.kd_att, g.kp_yaw, g.kd_yaw,
-            math.sin(math.radians(g.max_tilt_deg)), float(g.tilt_compensation)]))
-
-    def _demand(self, x: FloatArray, sp: FloatArray) -> tuple[float, float, float, float]:
-        jx, jy, jz = self.inertia_kg_m2
-        return ck.paper_pd(x, sp, self._k, self.mass_kg, jx, jy, jz, self.gravity_m_s2)
+            math.sin(math.radians(g.max_tilt_deg)), float(g.tilt_compensation),
+            self.mass_kg, *self.inertia_kg_m2, self.gravity_m_s2, *_mixer_slots(self.mixer)]))
 
 
 @dataclass(frozen=True, slots=True)
 class Cascade(_Mixed):
-    """The toolbox's cascade; the law is ``control.kernels.cascade``."""
+    """The toolbox's cascade; the law is ``control.kernels.cascade``.
+
+    ``gravity_m_s2`` turns feed-forward acceleration into tilt (a / g) and thrust (T0 (1 - a_d / g));
+    rate setpoints use the attitude law's inner loop, tau = P D (w_d - w) (``control.kernels.cascade_rate``).
+    """
 
     gains: CascadeGains
+    gravity_m_s2: float
     mixer: Mixer
     _k: FloatArray = field(init=False, repr=False)
+    _law = staticmethod(ck.cascade)
+    _law_mixed = staticmethod(ck.cascade_rotors)
 
     def __post_init__(self) -> None:
         g = self.gains
-        object.__setattr__(self, "_k", np.array([g.thrust_ff_n, g.p_z, g.d_z, g.p_xy, g.d_xy, g.p_att,
-                                                 g.d_att, g.p_yaw, g.d_yaw]))
-
-    def _demand(self, x: FloatArray, sp: FloatArray) -> tuple[float, float, float, float]:
-        return ck.cascade(x, sp, self._k)
+        object.__setattr__(self, "_k", np.array([g.thrust_ff_n, g.p_z, g.d_z, g.p_xy, g.d_xy, g.p_att, g.d_att,
+                                                 g.p_yaw, g.d_yaw, self.gravity_m_s2, *_mixer_slots(self.mixer)]))
 
 
 def build_controller(params: ControllerParams, vehicle: VehicleParams) -> PaperPD | Cascade:
@@ -110,4 +139,4 @@ def build_controller(params: ControllerParams, vehicle: VehicleParams) -> PaperP
         assert params.paper_pd is not None
         return PaperPD(params.paper_pd, vehicle.mass_kg, vehicle.inertia_kg_m2, vehicle.gravity_m_s2, mixer)
     assert params.cascade is not None
-    return Cascade(params.cascade, mixer)
+    return Cascade(params.cascade, vehicle.gravity_m_s2, mixer)

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 from mavquad.control.kernels import wrap_pi
 
-__all__ = ["PAPER_WAYPOINTS_NEU", "Setpoint", "WaypointReference", "paper_reference", "wrap_pi"]
+__all__ = ["PAPER_WAYPOINTS_NEU", "AttitudeSetpoint", "ControlSetpoint", "RateSetpoint", "Setpoint",
+           "WaypointReference", "paper_reference", "wrap_pi"]
 
 Vec3 = tuple[float, float, float]
 
@@ -29,12 +30,38 @@ PAPER_WAYPOINTS_NEU: tuple[tuple[Vec3, float], ...] = (
 
 @dataclass(frozen=True, slots=True)
 class Setpoint:
-    """Desired position and velocity (world NED) and heading (yaw, rad) with its rate."""
+    """Desired position, velocity (world NED) and feed-forward acceleration (m/s^2, NED, 0 = none)
+    and heading (yaw, rad) with its rate: the position loop runs."""
 
     pos_ned: Vec3
     vel_ned: Vec3 = (0.0, 0.0, 0.0)
     yaw_rad: float = 0.0
     yaw_rate_rad_s: float = 0.0
+    acc_ned: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSetpoint:
+    """Desired attitude (ZYX Euler, rad, as ``mavquad.state``), optional body-rate feed-forward
+    (p, q, r, rad/s, FRD) and upward collective thrust (N): the position loop is skipped."""
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    thrust_n: float
+    rate_frd: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class RateSetpoint:
+    """Desired body rates (p, q, r, rad/s, FRD) and upward collective thrust (N): only the rate loop runs."""
+
+    rate_frd: Vec3
+    thrust_n: float
+
+
+# what a controller accepts (``Controller.__call__`` and ``demand``)
+ControlSetpoint = Setpoint | AttitudeSetpoint | RateSetpoint
 
 
 @dataclass(frozen=True, slots=True)

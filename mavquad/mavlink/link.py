@@ -15,15 +15,17 @@ import select
 import socket
 import struct
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["Inbound", "MavLink", "mavlink2"]
+__all__ = ["Address", "Handler", "Inbound", "MavLink", "mavlink2"]
 
 Address = tuple[str, int]
+Handler = Callable[[mavlink2.MAVLink_message, Address], None]  # what a service registers per message type
 PEER_TIMEOUT_S = 10.0
 MAX_DATAGRAMS_PER_POLL = 2000
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from mavquad.autopilot.mission import MissionItem, Nav
-from mavquad.mavlink.link import Address
+from mavquad.mavlink.link import Address, Handler
 from mavquad.mavlink.link import mavlink2 as m
 
 if TYPE_CHECKING:
@@ -138,7 +138,7 @@ class MissionProtocol:
         self.srv = srv
         self.items: list[RawItem] = []
         self.upload: _Upload | None = None
-        self.handlers = {
+        self.handlers: dict[str, Handler] = {
             "MISSION_COUNT": self.on_count, "MISSION_ITEM_INT": self.on_item, "MISSION_ITEM": self.on_item,
             "MISSION_REQUEST_LIST": self.on_request_list, "MISSION_REQUEST_INT": self.on_request,
             "MISSION_REQUEST": self.on_request, "MISSION_CLEAR_ALL": self.on_clear,

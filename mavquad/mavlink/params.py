@@ -13,7 +13,7 @@ import struct
 from typing import TYPE_CHECKING
 
 from mavquad.autopilot.tunables import TUNABLES, Tunable, TunableError
-from mavquad.mavlink.link import Address
+from mavquad.mavlink.link import Address, Handler
 from mavquad.mavlink.link import mavlink2 as m
 
 if TYPE_CHECKING:
@@ -60,7 +60,7 @@ class ParamProtocol:
         # the parameters this vehicle has: the gains of a controller it does not run are not listed
         self.table = [t for t in TUNABLES if not math.isnan(srv.ap.values[t.name])]
         self.index = {t.name: i for i, t in enumerate(self.table)}
-        self.handlers = {"PARAM_REQUEST_LIST": self.on_list, "PARAM_REQUEST_READ": self.on_read,
+        self.handlers: dict[str, Handler] = {"PARAM_REQUEST_LIST": self.on_list, "PARAM_REQUEST_READ": self.on_read,
                          "PARAM_SET": self.on_set}
 
     def _value(self, index: int, addr: Address | None = None) -> None:

@@ -18,7 +18,7 @@ from mavquad.autopilot.modes import Outcome
 from mavquad.autopilot.vehicle import Autopilot
 from mavquad.clock import Clock
 from mavquad.mavlink import commands, telemetry
-from mavquad.mavlink.link import Address, Inbound, MavLink
+from mavquad.mavlink.link import Address, Handler, Inbound, MavLink
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.mission import MissionProtocol
 from mavquad.mavlink.params import ParamProtocol
@@ -35,9 +35,6 @@ HEARTBEAT_S = 1.0  # on simulation time and, at most, on wall time
 STATUSTEXT_LEN = 50
 _SEVERITY = {"emergency": m.MAV_SEVERITY_EMERGENCY, "critical": m.MAV_SEVERITY_CRITICAL,
              "warning": m.MAV_SEVERITY_WARNING, "notice": m.MAV_SEVERITY_NOTICE, "info": m.MAV_SEVERITY_INFO}
-
-Handler = Callable[[m.MAVLink_message, Address], None]
-
 
 class Service(Protocol):
     """A MAVLink microservice: the messages it handles and a wall-clock tick (timeouts, streams).
