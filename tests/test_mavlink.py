@@ -240,13 +240,17 @@ def test_param_list_read_and_set(vehicle):
     echo = wait_for(conn, "PARAM_VALUE", cond=lambda p: p.param_id == "SIM_MODEL")
     assert echo.param_type == m.MAV_PARAM_TYPE_INT32 and echo.param_value == _as_float(1)
     assert v.ap.model.name == "simple"
+    conn.mav.param_set_send(1, 1, b"SIM_MODEL", 2.0, m.MAV_PARAM_TYPE_REAL32)  # a whole number typed REAL32
+    echo = wait_for(conn, "PARAM_VALUE", cond=lambda p: p.param_id == "SIM_MODEL")
+    assert echo.param_type == m.MAV_PARAM_TYPE_INT32 and echo.param_value == _as_float(2)
+    assert v.ap.model.name == "full"
 
 
 @pytest.mark.parametrize("name,value,ptype,code", [
     (b"NO_SUCH_PARAM", 1.0, m.MAV_PARAM_TYPE_REAL32, m.MAV_PARAM_ERROR_DOES_NOT_EXIST),
     (b"MIS_TAKEOFF_ALT", 5000.0, m.MAV_PARAM_TYPE_REAL32, m.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
     (b"MIS_TAKEOFF_ALT", math.nan, m.MAV_PARAM_TYPE_REAL32, m.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
-    (b"SIM_MODEL", 2.0, m.MAV_PARAM_TYPE_REAL32, 7),  # float for an INT32 parameter: type mismatch
+    (b"SIM_MODEL", 1.5, m.MAV_PARAM_TYPE_REAL32, 7),  # a fraction for an INT32 parameter: type mismatch
     (b"SIM_MODEL", _as_float(3), m.MAV_PARAM_TYPE_INT32, m.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
 ])
 def test_bad_param_set_refused_and_old_value_stays(vehicle, name, value, ptype, code):

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from mavquad.autopilot.modes import Outcome, Verdict
+from mavquad.mavlink.calibration import preflight_calibration
 from mavquad.mavlink.identity import MODE_OF_PX4
 from mavquad.mavlink.link import mavlink2 as m
 
@@ -246,6 +247,7 @@ HANDLERS: dict[int, Handler] = {
     m.MAV_CMD_GET_MESSAGE_INTERVAL: get_message_interval,
     m.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: reboot,
     m.MAV_CMD_PREFLIGHT_STORAGE: storage,
+    m.MAV_CMD_PREFLIGHT_CALIBRATION: preflight_calibration,
 }
 
 

@@ -3,7 +3,8 @@
 Integers travel bytewise in the float field (PX4 / MAVSDK convention: the int32 bits
 reinterpreted as a float32). A refused PARAM_SET (unknown name, wrong type, NaN, out of bounds,
 airframe change in flight) gets PARAM_ERROR and then a PARAM_VALUE carrying the unchanged
-value, so any client sees what is really set.
+value, so any client sees what is really set. An integer parameter also takes a REAL32 set whose
+value is a whole number (MAVProxy types every parameter it fetched by FTP as REAL32).
 """
 
 from __future__ import annotations
@@ -96,7 +97,8 @@ class ParamProtocol:
             return
         t = self.table[index]
         try:
-            if msg.param_type != _type(t):
+            lenient = t.is_int and msg.param_type == m.MAV_PARAM_TYPE_REAL32  # MAVProxy after an FTP download
+            if msg.param_type != _type(t) and not lenient:
                 raise TunableError("type", f"{name}: type {msg.param_type}, expected {_type(t)}")
             self.srv.ap.set_param(name, decode(msg.param_type, msg.param_value))
         except TunableError as exc:

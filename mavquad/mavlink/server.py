@@ -18,10 +18,13 @@ from mavquad.autopilot.modes import Outcome
 from mavquad.autopilot.vehicle import Autopilot
 from mavquad.clock import Clock
 from mavquad.mavlink import commands, telemetry
+from mavquad.mavlink.calibration import Calibration
+from mavquad.mavlink.ftp import FtpServer
 from mavquad.mavlink.link import Address, Handler, Inbound, MavLink
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.mission import MissionProtocol
 from mavquad.mavlink.params import ParamProtocol
+from mavquad.mavlink.shell import Shell
 from mavquad.mavlink.telemetry import Streams
 from mavquad.param_file import write_param_file
 
@@ -58,7 +61,7 @@ class SimRecorder(Protocol):
 
 
 ServiceFactory = Callable[["VehicleServer"], Service]
-SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol)
+SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration)
 
 
 class VehicleServer:
