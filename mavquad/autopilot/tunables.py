@@ -97,6 +97,20 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("CAS_D_ATT", False, _N, 0.0, 10.0, "cascade", "d_att", "roll/pitch D time constant, s"),
     Tunable("CAS_P_YAW", False, _N, 0.0, 1000.0, "cascade", "p_yaw", "yaw P, N m/rad"),
     Tunable("CAS_D_YAW", False, _N, 0.0, 10.0, "cascade", "d_yaw", "yaw D time constant, s"),
+    # manual flight: POSCTL, ALTCTL, STABILIZED (autopilot.tasks.manual; PX4 names, defaults and bounds)
+    Tunable("COM_RC_LOSS_T", False, 0.5, 0.0, 35.0, "nav", "rc_loss_s", "manual input lost after this, s"),
+    Tunable("NAV_RCL_ACT", True, 2, 0, 6, "nav", "rc_loss_act", "on loss: 1 Hold, 2 Return, 3 Land (0/5/6: doc)"),
+    Tunable("MPC_HOLD_DZ", False, 0.1, 0.0, 1.0, "nav", "hold_dz", "stick deadzone (position/altitude), 0..1"),
+    Tunable("MPC_XY_MAN_EXPO", False, 0.6, 0.0, 1.0, "nav", "xy_expo", "horizontal stick expo, 0 linear..1 cubic"),
+    Tunable("MPC_Z_MAN_EXPO", False, 0.6, 0.0, 1.0, "nav", "z_expo", "throttle stick expo, 0 linear..1 cubic"),
+    Tunable("MPC_YAW_EXPO", False, 0.6, 0.0, 1.0, "nav", "yaw_expo", "yaw stick expo, 0 linear..1 cubic"),
+    Tunable("MPC_MAN_Y_TAU", False, 0.08, 0.0, 5.0, "nav", "yaw_tau_s", "yaw-rate stick filter time constant, s"),
+    Tunable("MPC_JERK_MAX", False, 8.0, 0.5, 500.0, "nav", "jerk_max", "stick acceleration jerk limit, m/s^3"),
+    Tunable("MPC_ACC_UP_MAX", False, 4.0, 2.0, 15.0, "nav", "acc_up", "climb-rate stick acceleration, m/s^2"),
+    Tunable("MPC_ACC_DOWN_MAX", False, 3.0, 2.0, 15.0, "nav", "acc_down", "sink-rate stick acceleration, m/s^2"),
+    Tunable("MPC_MANTHR_MIN", False, 0.08, 0.0, 1.0, "nav", "man_thr_min", "Stabilized thrust at throttle 0, norm"),
+    Tunable("MPC_THR_MAX", False, 1.0, 0.0, 1.0, "nav", "thr_max", "Stabilized thrust at full throttle, norm"),
+    Tunable("MPC_THR_CURVE", True, 0, 0, 2, "nav", "thr_curve", "throttle curve: 0/2 centre = hover, 1 linear"),
 )
 
 _BY_NAME = {t.name: t for t in TUNABLES}

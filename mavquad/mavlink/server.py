@@ -22,6 +22,7 @@ from mavquad.mavlink.calibration import Calibration
 from mavquad.mavlink.ftp import FtpServer
 from mavquad.mavlink.link import Address, Handler, Inbound, MavLink
 from mavquad.mavlink.link import mavlink2 as m
+from mavquad.mavlink.manual_control import ManualControlInput
 from mavquad.mavlink.mission import MissionProtocol
 from mavquad.mavlink.params import ParamProtocol
 from mavquad.mavlink.shell import Shell
@@ -61,7 +62,8 @@ class SimRecorder(Protocol):
 
 
 ServiceFactory = Callable[["VehicleServer"], Service]
-SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration)
+SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration,
+                                        ManualControlInput)
 
 
 class VehicleServer:

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol
 
 from mavquad.autopilot.modes import Mode, Outcome
+from mavquad.autopilot.tasks import manual
 
 if TYPE_CHECKING:
     from mavquad.autopilot.vehicle import Autopilot
@@ -39,4 +40,8 @@ class FlightTask(Protocol):
 TaskFactory = Callable[["Autopilot"], "FlightTask | Outcome"]
 """Builds the task for a DO_SET_MODE, or returns the refusal (e.g. offboard without setpoints)."""
 
-TASKS: dict[Mode, TaskFactory] = {}
+TASKS: dict[Mode, TaskFactory] = {
+    Mode.POSCTL: manual.position_task,
+    Mode.ALTCTL: manual.altitude_task,
+    Mode.STABILIZED: manual.stabilized_task,
+}
