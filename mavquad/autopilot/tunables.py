@@ -111,6 +111,15 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("MPC_MANTHR_MIN", False, 0.08, 0.0, 1.0, "nav", "man_thr_min", "Stabilized thrust at throttle 0, norm"),
     Tunable("MPC_THR_MAX", False, 1.0, 0.0, 1.0, "nav", "thr_max", "Stabilized thrust at full throttle, norm"),
     Tunable("MPC_THR_CURVE", True, 0, 0, 2, "nav", "thr_curve", "throttle curve: 0/2 centre = hover, 1 linear"),
+    # orbit and follow-me (autopilot.tasks.orbit, autopilot.tasks.follow_me; PX4 names, defaults and bounds)
+    Tunable("MC_ORBIT_RAD_MAX", False, 1000.0, 1.0, 10000.0, "nav", "orbit_rad_max_m", "largest orbit radius, m"),
+    Tunable("MC_ORBIT_YAW_MOD", True, 0, 0, 4, "nav", "orbit_yaw_mode", "orbit yaw default: ORBIT_YAW_BEHAVIOUR 0..4"),
+    Tunable("FLW_TGT_HT", False, 8.0, 8.0, 100.0, "nav", "follow_height_m", "follow-me height above home, m"),
+    Tunable("FLW_TGT_DST", False, 8.0, 1.0, 100.0, "nav", "follow_dist_m", "follow-me horizontal distance, m"),
+    Tunable("FLW_TGT_FA", False, 180.0, -180.0, 180.0, "nav", "follow_angle_deg", "follow angle from course, deg"),
+    Tunable("FLW_TGT_RS", False, 0.1, 0.0, 1.0, "nav", "follow_rs", "target filter: 0 responsive..1 smooth"),
+    Tunable("FLW_TGT_ALT_M", True, 0, 0, 2, "nav", "follow_alt_mode", "0 above home, 1 terrain, 2 target"),
+    Tunable("FLW_TGT_MAX_VEL", False, 5.0, 0.0, 20.0, "nav", "follow_max_vel", "swing speed round target, m/s"),
 )
 
 _BY_NAME = {t.name: t for t in TUNABLES}

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 from mavquad.mavlink.link import mavlink2 as m
 
 if TYPE_CHECKING:
-    from mavquad.mavlink.commands import Command
+    from mavquad.mavlink.command_args import Command
     from mavquad.mavlink.server import Handler, VehicleServer
 
 __all__ = ["Calibration", "preflight_calibration"]

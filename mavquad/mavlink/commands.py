@@ -1,120 +1,64 @@
 """COMMAND_LONG / COMMAND_INT: one handler per MAV_CMD, each answered by exactly one COMMAND_ACK.
 
-A handler gets a :class:`Command` (both encodings normalised: params 1..7 as floats, plus
-lat/lon/alt for position commands with their frame) and returns a MAV_RESULT and an optional
-reason, which the server sends as STATUSTEXT. Unknown commands are MAV_RESULT_UNSUPPORTED;
-parameters out of range are MAV_RESULT_DENIED; NaN where MAVLink means "default" or "unchanged" is
-that (:func:`optional`), NaN or an infinity anywhere else is DENIED (:class:`BadParam`), and a
-handler that raises anyway is MAV_RESULT_FAILED: every command gets exactly one answer.
+A handler gets a :class:`~mavquad.mavlink.command_args.Command` (both encodings normalised:
+params 1..7 as floats, plus lat/lon/alt for position commands with their frame) and returns a
+MAV_RESULT and an optional reason, which the server sends as STATUSTEXT. Handlers of other
+services (calibration, orbit) live in their own modules and are listed here. Unknown commands
+are MAV_RESULT_UNSUPPORTED; parameters out of range are MAV_RESULT_DENIED; NaN where MAVLink
+means "default" or "unchanged" is that (``command_args.optional``), NaN or an infinity anywhere
+else is DENIED (``BadParam``), and a handler that raises anyway is MAV_RESULT_FAILED: every
+command gets exactly one answer.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from mavquad.autopilot.modes import Outcome, Verdict
 from mavquad.mavlink.calibration import preflight_calibration
+from mavquad.mavlink.command_args import (
+    BadParam,
+    Command,
+    Handler,
+    Result,
+    denied,
+    from_outcome,
+    integer,
+    number,
+    optional,
+)
 from mavquad.mavlink.identity import MODE_OF_PX4
 from mavquad.mavlink.link import mavlink2 as m
+from mavquad.mavlink.orbit import do_orbit
 
 if TYPE_CHECKING:
     from mavquad.mavlink.server import VehicleServer
 
-__all__ = ["HANDLERS", "BadParam", "Command", "handle", "integer", "number", "optional"]
+__all__ = ["HANDLERS", "Command", "handle"]
 
 FORCE_MAGIC = 21196.0  # param2 of COMPONENT_ARM_DISARM that forces it
-_RESULT = {Verdict.ACCEPTED: m.MAV_RESULT_ACCEPTED, Verdict.DENIED: m.MAV_RESULT_DENIED,
-           Verdict.TEMPORARILY_REJECTED: m.MAV_RESULT_TEMPORARILY_REJECTED, Verdict.FAILED: m.MAV_RESULT_FAILED}
 AMSL_FRAMES = (m.MAV_FRAME_GLOBAL, m.MAV_FRAME_GLOBAL_INT)
 RELATIVE_FRAMES = (m.MAV_FRAME_GLOBAL_RELATIVE_ALT, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-
-
-@dataclass(frozen=True, slots=True)
-class Command:
-    """A command in either encoding; ``lat``/``lon`` in degrees (NaN: none), ``alt`` per ``frame``."""
-
-    command: int
-    p: tuple[float, float, float, float, float, float, float]  # param1..param7 (index 0..6)
-    frame: int  # COMMAND_LONG: MAV_FRAME_GLOBAL (altitude AMSL)
-    lat: float
-    lon: float
-    alt: float
-    is_int: bool
-
-    @classmethod
-    def from_long(cls, msg: m.MAVLink_command_long_message) -> Command:
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        return cls(msg.command, p, m.MAV_FRAME_GLOBAL, msg.param5, msg.param6, msg.param7, False)
-
-    @classmethod
-    def from_int(cls, msg: m.MAVLink_command_int_message) -> Command:
-        no_pos = msg.x == 0x7FFFFFFF or (msg.x == 0 and msg.y == 0)
-        lat = math.nan if no_pos else msg.x * 1e-7
-        lon = math.nan if no_pos else msg.y * 1e-7
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        return cls(msg.command, p, msg.frame, lat, lon, msg.z, True)
-
-
-Result = tuple[int, str]
-Handler = Callable[["VehicleServer", Command], Result]
-
-
-class BadParam(ValueError):
-    """A parameter the command cannot take; the message is the reason sent back (DENIED)."""
-
-
-def optional(v: float, what: str) -> float | None:
-    """None for NaN (MAVLink's "default/unchanged"), ``v`` if finite; an infinity is :class:`BadParam`."""
-    if math.isnan(v):
-        return None
-    if math.isinf(v):
-        raise BadParam(f"{what} must be finite, got {v}")
-    return v
-
-
-def number(v: float, what: str) -> float:
-    """``v`` if finite, else :class:`BadParam`."""
-    if not math.isfinite(v):
-        raise BadParam(f"{what} must be a finite number, got {v}")
-    return v
-
-
-def integer(v: float, what: str, lo: int, hi: int) -> int:
-    """``v`` as an int in [lo, hi], else :class:`BadParam`."""
-    if not math.isfinite(v) or v != int(v) or not lo <= v <= hi:
-        raise BadParam(f"{what} must be an integer in {lo}..{hi}, got {v}")
-    return int(v)
-
-
-def _from(outcome: Outcome) -> Result:
-    return _RESULT[outcome.verdict], outcome.reason
-
-
-def _denied(reason: str) -> Result:
-    return m.MAV_RESULT_DENIED, reason
 
 
 def arm_disarm(srv: VehicleServer, c: Command) -> Result:
     force = c.p[1] == FORCE_MAGIC
     if c.p[0] == 1.0:
-        return _from(srv.ap.arm(force))
+        return from_outcome(srv.ap.arm(force))
     if c.p[0] == 0.0:
-        return _from(srv.ap.disarm(force))
-    return _denied(f"Arm/disarm: param1 must be 0 or 1, got {c.p[0]}")
+        return from_outcome(srv.ap.disarm(force))
+    return denied(f"Arm/disarm: param1 must be 0 or 1, got {c.p[0]}")
 
 
 def set_mode(srv: VehicleServer, c: Command) -> Result:
     if not integer(c.p[0], "Set mode: base mode", 0, 255) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return _denied("Set mode: only PX4 custom modes are supported")
+        return denied("Set mode: only PX4 custom modes are supported")
     main = integer(c.p[1], "Set mode: main mode", 0, 255)
     sub = integer(c.p[2], "Set mode: sub mode", 0, 255) if not math.isnan(c.p[2]) else 0
     mode = MODE_OF_PX4.get((main, sub))
     if mode is None:
-        return _denied(f"Set mode: PX4 mode {main}/{sub} not available")
-    return _from(srv.ap.set_mode(mode))
+        return denied(f"Set mode: PX4 mode {main}/{sub} not available")
+    return from_outcome(srv.ap.set_mode(mode))
 
 
 def _relative_alt(srv: VehicleServer, c: Command, alt: float) -> float:
@@ -124,24 +68,24 @@ def _relative_alt(srv: VehicleServer, c: Command, alt: float) -> float:
 
 def takeoff(srv: VehicleServer, c: Command) -> Result:
     if optional(c.alt, "Takeoff: altitude") is None:
-        return _from(srv.ap.takeoff(None))
+        return from_outcome(srv.ap.takeoff(None))
     if c.frame not in AMSL_FRAMES + RELATIVE_FRAMES:
-        return _denied(f"Takeoff: frame {c.frame} not supported")
-    return _from(srv.ap.takeoff(_relative_alt(srv, c, c.alt)))
+        return denied(f"Takeoff: frame {c.frame} not supported")
+    return from_outcome(srv.ap.takeoff(_relative_alt(srv, c, c.alt)))
 
 
 def land(srv: VehicleServer, c: Command) -> Result:
-    return _from(srv.ap.land())
+    return from_outcome(srv.ap.land())
 
 
 def return_to_launch(srv: VehicleServer, c: Command) -> Result:
-    return _from(srv.ap.return_to_launch())
+    return from_outcome(srv.ap.return_to_launch())
 
 
 def mission_start(srv: VehicleServer, c: Command) -> Result:
     first = optional(c.p[0], "Mission start: first item")
     start = 0 if first is None else integer(first, "Mission start: first item", 0, 0xFFFF)
-    return _from(srv.ap.start_mission(start or None))  # 0: carry on from the current item
+    return from_outcome(srv.ap.start_mission(start or None))  # 0: carry on from the current item
 
 
 def reposition(srv: VehicleServer, c: Command) -> Result:
@@ -150,20 +94,20 @@ def reposition(srv: VehicleServer, c: Command) -> Result:
     north, east = x[0], x[1]
     if not (math.isnan(c.lat) and math.isnan(c.lon)):
         if not (-90.0 <= c.lat <= 90.0 and -180.0 <= c.lon <= 180.0):
-            return _denied(f"Reposition: latitude/longitude out of range ({c.lat}, {c.lon})")
+            return denied(f"Reposition: latitude/longitude out of range ({c.lat}, {c.lon})")
         north, east = ap.home.to_local(c.lat, c.lon)
     down = x[2]
     if optional(c.alt, "Reposition: altitude") is not None:
         if c.frame not in AMSL_FRAMES + RELATIVE_FRAMES:
-            return _denied(f"Reposition: frame {c.frame} not supported")
+            return denied(f"Reposition: frame {c.frame} not supported")
         down = -_relative_alt(srv, c, c.alt)
     speed = optional(c.p[0], "Reposition: speed")
     yaw = optional(c.p[3], "Reposition: yaw")
     if speed is not None and speed > 0:
         out = ap.change_speed(speed)
         if not out.ok:
-            return _from(out)
-    return _from(ap.goto(north, east, down, yaw))
+            return from_outcome(out)
+    return from_outcome(ap.goto(north, east, down, yaw))
 
 
 def change_speed(srv: VehicleServer, c: Command) -> Result:
@@ -171,20 +115,20 @@ def change_speed(srv: VehicleServer, c: Command) -> Result:
     if speed == -1.0 or optional(speed, "Change speed: speed") is None:
         return m.MAV_RESULT_ACCEPTED, ""
     if speed == -2.0:
-        return _from(srv.ap.change_speed(None))
-    return _from(srv.ap.change_speed(speed))
+        return from_outcome(srv.ap.change_speed(None))
+    return from_outcome(srv.ap.change_speed(speed))
 
 
 def pause_continue(srv: VehicleServer, c: Command) -> Result:
     if c.p[0] == 0.0:
-        return _from(srv.ap.hold())
+        return from_outcome(srv.ap.hold())
     if c.p[0] == 1.0:
-        return _from(srv.ap.start_mission())
-    return _denied(f"Pause/continue: param1 must be 0 or 1, got {c.p[0]}")
+        return from_outcome(srv.ap.start_mission())
+    return denied(f"Pause/continue: param1 must be 0 or 1, got {c.p[0]}")
 
 
 def set_mission_current(srv: VehicleServer, c: Command) -> Result:
-    return _from(srv.set_mission_current(integer(c.p[0], "Set mission current: sequence", 0, 0xFFFF)))
+    return from_outcome(srv.set_mission_current(integer(c.p[0], "Set mission current: sequence", 0, 0xFFFF)))
 
 
 def request_message(srv: VehicleServer, c: Command) -> Result:
@@ -203,9 +147,9 @@ def set_message_interval(srv: VehicleServer, c: Command) -> Result:
     msg_id = integer(c.p[0], "Message interval: message id", 0, 0xFFFFFF)
     interval = number(c.p[1], "Message interval: interval")
     if 0 < interval < 1000:
-        return _denied(f"Message interval {interval} us is faster than 1 kHz")
+        return denied(f"Message interval {interval} us is faster than 1 kHz")
     if not srv.streams.set_interval(msg_id, interval, srv.ap.t_s):
-        return _denied(f"Message {msg_id} cannot be streamed")
+        return denied(f"Message {msg_id} cannot be streamed")
     return m.MAV_RESULT_ACCEPTED, ""
 
 
@@ -217,16 +161,16 @@ def get_message_interval(srv: VehicleServer, c: Command) -> Result:
 
 def reboot(srv: VehicleServer, c: Command) -> Result:
     if c.p[0] != 1.0:
-        return _denied("Reboot: only param1 = 1 (reboot autopilot) is supported")
+        return denied("Reboot: only param1 = 1 (reboot autopilot) is supported")
     if srv.ap.armed:
-        return _denied("Reboot denied: disarm first")
+        return denied("Reboot denied: disarm first")
     srv.ap.reboot()
     return m.MAV_RESULT_ACCEPTED, ""
 
 
 def storage(srv: VehicleServer, c: Command) -> Result:
     if c.p[0] != 1.0:
-        return _denied("Preflight storage: only param1 = 1 (write parameters) is supported")
+        return denied("Preflight storage: only param1 = 1 (write parameters) is supported")
     return (m.MAV_RESULT_ACCEPTED, "") if srv.save_params() else (m.MAV_RESULT_FAILED, "No parameter file to write")
 
 
@@ -248,6 +192,7 @@ HANDLERS: dict[int, Handler] = {
     m.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: reboot,
     m.MAV_CMD_PREFLIGHT_STORAGE: storage,
     m.MAV_CMD_PREFLIGHT_CALIBRATION: preflight_calibration,
+    m.MAV_CMD_DO_ORBIT: do_orbit,
 }
 
 
@@ -259,5 +204,5 @@ def handle(srv: VehicleServer, c: Command) -> Result:
     try:
         return handler(srv, c)
     except BadParam as exc:
-        return _denied(str(exc))
+        return denied(str(exc))
 

@@ -19,11 +19,13 @@ from mavquad.autopilot.vehicle import Autopilot
 from mavquad.clock import Clock
 from mavquad.mavlink import commands, telemetry
 from mavquad.mavlink.calibration import Calibration
+from mavquad.mavlink.follow_target import FollowTargetService
 from mavquad.mavlink.ftp import FtpServer
 from mavquad.mavlink.link import Address, Handler, Inbound, MavLink
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.manual_control import ManualControlInput
 from mavquad.mavlink.mission import MissionProtocol
+from mavquad.mavlink.orbit import OrbitStatus
 from mavquad.mavlink.params import ParamProtocol
 from mavquad.mavlink.shell import Shell
 from mavquad.mavlink.telemetry import Streams
@@ -63,7 +65,7 @@ class SimRecorder(Protocol):
 
 ServiceFactory = Callable[["VehicleServer"], Service]
 SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration,
-                                        ManualControlInput)
+                                        ManualControlInput, OrbitStatus, FollowTargetService)
 
 
 class VehicleServer:
