@@ -79,7 +79,7 @@ class VehicleServer:
         self.save_params_to = save_params_to
         self.log_dir = log_dir  # flight logs (ULog) are written and served from here; None: no logs
         ap.epoch_unix_s = clock.unix_s() - ap.t_s
-        self.streams = Streams()
+        self.streams = Streams(ap)
         self.services: list[Service] = [factory(self) for factory in SERVICES]
         self.handlers: dict[str, Handler] = {
             "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "PING": self._on_ping}
@@ -98,7 +98,7 @@ class VehicleServer:
 
     def send_message(self, msg_id: int) -> bool:
         """Send message ``msg_id`` now (REQUEST_MESSAGE); False if the vehicle cannot produce it."""
-        if msg_id not in telemetry.BUILDERS:
+        if msg_id not in telemetry.BUILDERS or not self.streams.available(msg_id):
             return False
         self.send_after_ack(telemetry.build(msg_id, self.link.encoder, self.ap))
         return True

@@ -16,20 +16,17 @@ import numpy as np
 
 from mavquad.autopilot.modes import Landed, Mode
 from mavquad.autopilot.vehicle import Autopilot
-from mavquad.mavlink import identity
+from mavquad.mavlink import identity, sensor_telemetry
 from mavquad.mavlink.link import mavlink2 as m
+from mavquad.mavlink.units import quaternion, time_boot_ms, time_usec
 
-__all__ = ["BUILDERS", "DEFAULT_RATES_HZ", "Streams", "build"]
+__all__ = ["BUILDERS", "DEFAULT_RATES_HZ", "GATES", "Streams", "build"]
 
 Msg: TypeAlias = m.MAVLink_message
 Builder: TypeAlias = Callable[[m.MAVLink, Autopilot], Msg]
 
 VERSION = (0, 1, 0)
 FIRMWARE_TYPE_ALPHA = 64
-
-
-def _ms(ap: Autopilot) -> int:
-    return int(ap.t_s * 1000) & 0xFFFFFFFF
 
 
 def _global(ap: Autopilot) -> tuple[int, int, int, int]:
@@ -41,15 +38,6 @@ def _global(ap: Autopilot) -> tuple[int, int, int, int]:
 
 def _heading_cdeg(yaw: float) -> int:
     return round(math.degrees(yaw) % 360.0 * 100) % 36000
-
-
-def _quaternion(phi: float, the: float, psi: float) -> list[float]:
-    """ZYX Euler -> [w, x, y, z], body FRD to NED."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(the / 2), math.sin(the / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
 def heartbeat(enc: m.MAVLink, ap: Autopilot) -> Msg:
@@ -66,24 +54,24 @@ def sys_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
 
 def attitude(enc: m.MAVLink, ap: Autopilot) -> Msg:
     x = ap.x
-    return enc.attitude_encode(_ms(ap), x[3], x[4], math.remainder(x[5], 2 * math.pi), x[9], x[10], x[11])
+    return enc.attitude_encode(time_boot_ms(ap.t_s), x[3], x[4], math.remainder(x[5], 2 * math.pi), x[9], x[10], x[11])
 
 
 def attitude_quaternion(enc: m.MAVLink, ap: Autopilot) -> Msg:
     x = ap.x
-    return enc.attitude_quaternion_encode(_ms(ap), *_quaternion(x[3], x[4], x[5]), x[9], x[10], x[11])
+    return enc.attitude_quaternion_encode(time_boot_ms(ap.t_s), *quaternion(x[3], x[4], x[5]), x[9], x[10], x[11])
 
 
 def local_position_ned(enc: m.MAVLink, ap: Autopilot) -> Msg:
     x = ap.x
-    return enc.local_position_ned_encode(_ms(ap), x[0], x[1], x[2], x[6], x[7], x[8])
+    return enc.local_position_ned_encode(time_boot_ms(ap.t_s), x[0], x[1], x[2], x[6], x[7], x[8])
 
 
 def global_position_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
     x = ap.x
     lat, lon, alt, rel = _global(ap)
-    return enc.global_position_int_encode(_ms(ap), lat, lon, alt, rel, round(x[6] * 100), round(x[7] * 100),
-                                          round(x[8] * 100), _heading_cdeg(x[5]))
+    return enc.global_position_int_encode(time_boot_ms(ap.t_s), lat, lon, alt, rel, round(x[6] * 100),
+                                          round(x[7] * 100), round(x[8] * 100), _heading_cdeg(x[5]))
 
 
 def gps_raw_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
@@ -91,7 +79,7 @@ def gps_raw_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
     lat, lon, alt, _ = _global(ap)
     ground = math.hypot(x[6], x[7])
     cog = _heading_cdeg(math.atan2(x[7], x[6])) if ground > 0.1 else 65535
-    return enc.gps_raw_int_encode(int(ap.t_s * 1e6), m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120,
+    return enc.gps_raw_int_encode(time_usec(ap.t_s), m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120,
                                   round(ground * 100), cog, 12)
 
 
@@ -153,6 +141,7 @@ BUILDERS: dict[int, Builder] = {
     m.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
     m.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     m.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+    **sensor_telemetry.BUILDERS,
 }
 
 # Hz on simulation time; between PX4's "normal" (GCS) and "onboard" (API) link rates
@@ -168,7 +157,9 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     m.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     m.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    **sensor_telemetry.DEFAULT_RATES_HZ,
 }
+GATES: dict[int, Callable[[Autopilot], bool]] = sensor_telemetry.GATES  # streams sent only while their sensor is on
 
 
 def build(msg_id: int, enc: m.MAVLink, ap: Autopilot) -> Msg:
@@ -182,22 +173,37 @@ class _Stream:
 
 
 class Streams:
-    """Which messages stream at what interval; ``due(t)`` yields those to send now."""
+    """Which messages stream at what interval; ``due(t)`` yields those to send now.
 
-    def __init__(self) -> None:
+    A gated stream (:data:`GATES`) keeps its schedule but is sent only while its gate is open for
+    ``ap``; without an autopilot to ask, gated streams stay shut.
+    """
+
+    def __init__(self, ap: Autopilot | None = None) -> None:
+        self._ap = ap
         self._streams = {mid: _Stream(1.0 / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
         self._next_s = 0.0  # earliest due time of any stream: one comparison per tick
+
+    def available(self, msg_id: int) -> bool:
+        """False for a gated message whose sensor is off (REQUEST_MESSAGE should then be DENIED)."""
+        gate = GATES.get(msg_id)
+        return gate is None or (self._ap is not None and gate(self._ap))
 
     def due(self, t_s: float) -> list[int]:
         if t_s < self._next_s:
             return []
         out = []
+        next_s = math.inf
         for mid, s in self._streams.items():
-            if s.interval_s > 0 and t_s >= s.due_s:
-                out.append(mid)
+            if s.interval_s <= 0:
+                continue
+            if t_s >= s.due_s:
+                if mid not in GATES or self.available(mid):
+                    out.append(mid)
                 nxt = s.due_s + s.interval_s
                 s.due_s = nxt if nxt > t_s else t_s + s.interval_s  # no burst after a jump
-        self._next_s = min((s.due_s for s in self._streams.values() if s.interval_s > 0), default=float("inf"))
+            next_s = min(next_s, s.due_s)
+        self._next_s = next_s  # one pass: the scheduler runs whenever anything is due
         return out
 
     def set_interval(self, msg_id: int, interval_us: float, t_s: float) -> bool:
