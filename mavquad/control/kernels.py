@@ -47,22 +47,32 @@ def euler_rates(x: np.ndarray) -> tuple[float, float, float]:
 
 
 @njit(cache=True)
-def mix(inverse: np.ndarray, spins: np.ndarray, w2_min: float, w2_max: float,
-        mx: float, my: float, mz: float, thrust: float) -> np.ndarray:
-    """Invert the assumed allocation, clip w^2 per rotor, take the root, apply spin signs."""
+def mix_packed(k: np.ndarray, at: int, mx: float, my: float, mz: float, thrust: float) -> np.ndarray:
+    """Invert the assumed allocation, clip w^2 per rotor, take the root, apply spin signs.
+
+    The mixer is packed in ``k[at:at + MIXER_SLOTS]`` and read in place (slicing it costs more
+    than the mixing).
+    """
     w = np.empty(4)
     for i in range(4):
-        w2 = inverse[i, 0] * mx + inverse[i, 1] * my + inverse[i, 2] * mz + inverse[i, 3] * thrust
-        w[i] = spins[i] * math.sqrt(min(max(w2, w2_min), w2_max))
+        row = at + 4 * i
+        w2 = k[row] * mx + k[row + 1] * my + k[row + 2] * mz + k[row + 3] * thrust
+        w[i] = k[at + 16 + i] * math.sqrt(min(max(w2, k[at + 20]), k[at + 21]))
     return w
 
 
 @njit(cache=True)
-def mix_packed(k: np.ndarray, at: int, mx: float, my: float, mz: float, thrust: float) -> np.ndarray:
-    """``mix`` with the mixer packed in ``k[at:at + MIXER_SLOTS]``."""
-    return mix(k[at:at + 16].reshape(4, 4), k[at + 16:at + 20], k[at + 20], k[at + 21], mx, my, mz, thrust)
-
-
+def mix(inverse: np.ndarray, spins: np.ndarray, w2_min: float, w2_max: float,
+        mx: float, my: float, mz: float, thrust: float) -> np.ndarray:
+    """``mix_packed`` with the mixer given as its parts: inverse (4 x 4), spins (4), w2 limits."""
+    k = np.empty(MIXER_SLOTS)
+    for i in range(4):
+        for j in range(4):
+            k[4 * i + j] = inverse[i, j]
+        k[16 + i] = spins[i]
+    k[20] = w2_min
+    k[21] = w2_max
+    return mix_packed(k, 0, mx, my, mz, thrust)
 
 
 @njit(cache=True)

@@ -25,7 +25,7 @@ MODEL_SIMPLE = 1
 MODEL_FULL = 2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _euler_rates(phi: float, the: float, p: float, q: float, r: float) -> tuple[float, float, float]:
     """Body rates -> ZYX Euler rates (roll, pitch, yaw), the toolbox's inverse Wronskian."""
     sp, cp, ct, st = math.sin(phi), math.cos(phi), math.cos(the), math.sin(the)
@@ -35,7 +35,7 @@ def _euler_rates(phi: float, the: float, p: float, q: float, r: float) -> tuple[
     return droll, dpitch, dyaw
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rotation(phi: float, the: float, psi: float) -> tuple[float, float, float, float, float, float, float, float,
                                                           float]:
     """R = Rz(psi) Ry(the) Rx(phi), body FRD -> world NED, row-major (r00, r01, ..., r22); no allocation."""
@@ -46,7 +46,7 @@ def _rotation(phi: float, the: float, psi: float) -> tuple[float, float, float, 
             -st, sf * ct, cf * ct)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def deriv_simple(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Model 1: the paper's eq. 2 (errata corrected), thrust F = b w^2, drag torque k w|w|.
 
@@ -86,7 +86,7 @@ def deriv_simple(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def deriv_full(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Model 2: the Pounds/Corke quadrotor as Robotics Toolbox for Python's MultiRotor.deriv.
 
@@ -153,7 +153,7 @@ def deriv_full(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def deriv(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Dispatch to the model named by ``kind`` (MODEL_SIMPLE or MODEL_FULL)."""
     if kind == MODEL_SIMPLE:
@@ -163,20 +163,24 @@ def deriv(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def rk4_step(kind: int, x: np.ndarray, w: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
-    """One classical fourth-order Runge-Kutta step with rotor speeds held over the step."""
-    tmp = np.empty(12)
-    k1 = deriv(kind, x, w, p)
+    """One classical fourth-order Runge-Kutta step with rotor speeds held over the step.
+
+    The stages are a loop around one derivative call, which numba inlines: the compiled step then
+    shares the sines and cosines the rotation and the Euler rates both take, and holds each model's
+    code once (fast to compile).
+    """
+    k = np.empty((4, 12))
+    tmp = x.copy()
+    for s in range(4):
+        d = deriv(kind, tmp, w, p)
+        for i in range(12):
+            k[s, i] = d[i]
+        if s < 3:
+            c = 1.0 if s == 2 else 0.5  # k2, k3 at the half step, k4 at the full step
+            for i in range(12):
+                tmp[i] = x[i] + c * dt * d[i]
     for i in range(12):
-        tmp[i] = x[i] + 0.5 * dt * k1[i]
-    k2 = deriv(kind, tmp, w, p)
-    for i in range(12):
-        tmp[i] = x[i] + 0.5 * dt * k2[i]
-    k3 = deriv(kind, tmp, w, p)
-    for i in range(12):
-        tmp[i] = x[i] + dt * k3[i]
-    k4 = deriv(kind, tmp, w, p)
-    for i in range(12):
-        tmp[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        tmp[i] = x[i] + (dt / 6.0) * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
     return tmp
 
 
