@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import math
 import signal
 import sys
+import tempfile
 from pathlib import Path
 
 from mavquad.autopilot.tunables import TunableError
@@ -60,6 +62,19 @@ def _port(text: str) -> int:
     return int(text)
 
 
+def _log_dir(args: argparse.Namespace) -> Path | None:
+    """The flight-log folder: ``--log-dir`` (created if missing, and proven writable), a new temp folder, or None."""
+    if args.no_log:
+        return None
+    if args.log_dir is None:
+        return Path(tempfile.mkdtemp(prefix="mavquad-log-"))
+    path: Path = args.log_dir
+    path.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile(dir=path):  # permissions, read-only file systems, a file in the way
+        pass
+    return path
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("sim", help="run a simulated MAVLink 2 quadrotor on UDP")
     p.add_argument("--model", choices=("simple", "full"), default="full", help="Model 1 (simple) or Model 2 (full)")
@@ -81,6 +96,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--save-params", type=Path, help="file that PREFLIGHT_STORAGE and exit write the parameters to")
     p.add_argument("--duration", type=_positive, help="stop after this many simulated seconds")
     p.add_argument("--verbose", action="store_true", help="log STATUSTEXT and errors to stderr")
+    logs = p.add_mutually_exclusive_group()
+    logs.add_argument("--log-dir", type=Path, metavar="DIR",
+                      help="flight logs (ULog, one per flight) go here (default: a new mavquad-log-* temp folder)")
+    logs.add_argument("--no-log", action="store_true", help="write no flight logs")
     p.set_defaults(func=run_vehicle)
 
 
@@ -99,13 +118,18 @@ def run_vehicle(args: argparse.Namespace) -> int:
                 ap.set_param(name, value)
             except TunableError as exc:
                 raise ParamsError(f"{args.param_file}: {exc}") from None
+    try:
+        log_dir = _log_dir(args)
+    except OSError as exc:
+        print(f"mavquad sim: cannot write flight logs to {args.log_dir}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     outs = args.out or [_address(a) for a in DEFAULT_OUTS]
     try:
         link = MavLink(args.port, outs, sysid=args.sysid, bind_host=args.bind, tlog=args.tlog)
     except OSError as exc:
         print(f"mavquad sim: cannot use UDP {args.bind}:{args.port}: {exc.strerror}", file=sys.stderr)
         return 2
-    server = VehicleServer(ap, link, PacedClock(args.speedup), save_params_to=args.save_params)
+    server = VehicleServer(ap, link, PacedClock(args.speedup), save_params_to=args.save_params, log_dir=log_dir)
     stop = {"now": False}
 
     def _stop(_signum: int, _frame: object) -> None:
@@ -114,13 +138,17 @@ def run_vehicle(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     print(f"mavquad sim: sysid {args.sysid}, {args.model} model, {vehicle.name}, speedup {args.speedup:g}; "
-          f"udp {args.bind}:{link.port} -> {', '.join(f'{h}:{p}' for h, p in outs)}", flush=True)
+          f"udp {args.bind}:{link.port} -> {', '.join(f'{h}:{p}' for h, p in outs)}; "
+          f"logs {log_dir if log_dir is not None else 'off'}", flush=True)
     try:
         server.serve(lambda: stop["now"], args.duration or math.inf)
     finally:
         if args.save_params is not None:
             write_param_file(args.save_params, ap.values)
         link.close()
+        if args.log_dir is None and log_dir is not None:  # a default temp folder that got no flight: no litter
+            with contextlib.suppress(OSError):
+                log_dir.rmdir()
     stats = ", ".join(f"{k} {v}" for k, v in sorted(link.stats.items()))
     print(f"mavquad sim: stopped at t = {ap.t_s:.1f} s ({stats})", flush=True)
     return 0

@@ -36,12 +36,16 @@ def free_udp_port() -> int:
 
 
 @contextlib.contextmanager
-def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 10.0,
-                    timeout_s: float = 30.0) -> Iterator[tuple[subprocess.Popen[str], int, int]]:
-    """``mavquad sim`` sending to ``gcs_port``; yields (process, its own port, gcs_port)."""
+def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 10.0, timeout_s: float = 30.0,
+                    default_logs: bool = False) -> Iterator[tuple[subprocess.Popen[str], int, int]]:
+    """``mavquad sim`` sending to ``gcs_port``; yields (process, its own port, gcs_port).
+
+    It writes no flight logs unless ``extra`` names a log flag or ``default_logs`` asks for the
+    vehicle's default (a new temp folder): tests leave no log folders behind."""
     gcs_port = gcs_port or free_udp_port()
+    logs = () if default_logs or {"--log-dir", "--no-log"} & set(extra) else ("--no-log",)
     cmd = [sys.executable, "-m", "mavquad", "sim", "--port", "0", "--out", f"127.0.0.1:{gcs_port}",
-           "--speedup", str(speedup), *extra]
+           "--speedup", str(speedup), *logs, *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     try:
         assert proc.stdout is not None
@@ -65,12 +69,13 @@ def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 1
 class InProcessVehicle:
     """A VehicleServer on real loopback sockets, run by a background thread."""
 
-    def __init__(self, clock: Clock | None = None, model: str = "full", **link_kw: object) -> None:
+    def __init__(self, clock: Clock | None = None, model: str = "full", log_dir: Path | None = None,
+                 **link_kw: object) -> None:
         self.gcs_port = free_udp_port()
         self.ap = Autopilot(load_vehicle("rtb_quadrotor"), _controller(), model)
         self.link = MavLink(0, [("127.0.0.1", self.gcs_port)], **link_kw)  # type: ignore[arg-type]
         self.clock = clock or PacedClock(20.0)
-        self.server = VehicleServer(self.ap, self.link, self.clock)
+        self.server = VehicleServer(self.ap, self.link, self.clock, log_dir=log_dir)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.server.serve, args=(self._stop.is_set,), daemon=True)
 

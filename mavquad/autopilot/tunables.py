@@ -99,6 +99,8 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("CAS_D_YAW", False, _N, 0.0, 10.0, "cascade", "d_yaw", "yaw D time constant, s"),
     # sensors
     Tunable("SENS_EN_DISTSIM", True, 0, 0, 1, "nav", "rangefinder", "simulated downward rangefinder: 0 off, 1 on"),
+    # logging
+    Tunable("SDLOG_MODE", True, 0, -1, 0, "nav", "log_mode", "flight log: -1 off, 0 from arming to disarming"),
     # manual flight: POSCTL, ALTCTL, STABILIZED (autopilot.tasks.manual; PX4 names, defaults and bounds)
     Tunable("COM_RC_LOSS_T", False, 0.5, 0.0, 35.0, "nav", "rc_loss_s", "manual input lost after this, s"),
     Tunable("NAV_RCL_ACT", True, 2, 0, 6, "nav", "rc_loss_act", "on loss: 1 Hold, 2 Return, 3 Land (0/5/6: doc)"),

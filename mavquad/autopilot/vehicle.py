@@ -117,6 +117,11 @@ class Autopilot:
         self._mode = mode
 
     @property
+    def setpoint(self) -> ControlSetpoint:
+        """What the controller is tracking now (a position, attitude or rate setpoint)."""
+        return self._sp
+
+    @property
     def task(self) -> FlightTask | None:
         """The flight task flying the vehicle, None in the AUTO modes."""
         return self._task

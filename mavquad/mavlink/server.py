@@ -19,6 +19,7 @@ from mavquad.autopilot.vehicle import Autopilot
 from mavquad.clock import Clock
 from mavquad.mavlink import commands, telemetry
 from mavquad.mavlink.calibration import Calibration
+from mavquad.mavlink.flight_log import FlightLog
 from mavquad.mavlink.follow_target import FollowTargetService
 from mavquad.mavlink.ftp import FtpServer
 from mavquad.mavlink.link import Address, Handler, Inbound, MavLink
@@ -64,7 +65,7 @@ class SimRecorder(Protocol):
 
 
 ServiceFactory = Callable[["VehicleServer"], Service]
-SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration,
+SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration, FlightLog,
                                         ManualControlInput, OrbitStatus, FollowTargetService)
 
 
@@ -80,6 +81,7 @@ class VehicleServer:
         self.log_dir = log_dir  # flight logs (ULog) are written and served from here; None: no logs
         ap.epoch_unix_s = clock.unix_s() - ap.t_s
         self.streams = Streams(ap)
+        self.text_listeners: list[Callable[[str, str], None]] = []  # (text, severity) of every STATUSTEXT
         self.services: list[Service] = [factory(self) for factory in SERVICES]
         self.handlers: dict[str, Handler] = {
             "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "PING": self._on_ping}
@@ -118,6 +120,8 @@ class VehicleServer:
         self._text_id = (self._text_id % 65535) + 1 if len(chunks) > 1 else 0
         for seq, chunk in enumerate(chunks):
             self.send(self.link.encoder.statustext_encode(_SEVERITY[severity], chunk.encode(), self._text_id, seq))
+        for listener in self.text_listeners:
+            listener(text, severity)
         log.info("%s", text)
 
     def heartbeat(self) -> None:
