@@ -115,6 +115,12 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("MPC_MANTHR_MIN", False, 0.08, 0.0, 1.0, "nav", "man_thr_min", "Stabilized thrust at throttle 0, norm"),
     Tunable("MPC_THR_MAX", False, 1.0, 0.0, 1.0, "nav", "thr_max", "Stabilized thrust at full throttle, norm"),
     Tunable("MPC_THR_CURVE", True, 0, 0, 2, "nav", "thr_curve", "throttle curve: 0/2 centre = hover, 1 linear"),
+    # offboard (autopilot.tasks.offboard; PX4 names, defaults and bounds)
+    Tunable("COM_OF_LOSS_T", False, 1.0, 0.0, 60.0, "nav", "of_loss_s", "offboard setpoints lost after this, s"),
+    Tunable("COM_OBL_RC_ACT", True, 0, 0, 7, "nav", "obl_act", "offboard loss: 0 Pos 1 Alt 2 Man 3 RTL 4 Land 5 Hold"),
+    Tunable("MC_ROLLRATE_MAX", False, 220.0, 0.0, 1800.0, "nav", "roll_rate_max", "roll rate limit, deg/s"),
+    Tunable("MC_PITCHRATE_MAX", False, 220.0, 0.0, 1800.0, "nav", "pitch_rate_max", "pitch rate limit, deg/s"),
+    Tunable("MC_YAWRATE_MAX", False, 200.0, 0.0, 1800.0, "nav", "yaw_rate_max", "yaw rate limit, deg/s"),
     # orbit and follow-me (autopilot.tasks.orbit, autopilot.tasks.follow_me; PX4 names, defaults and bounds)
     Tunable("MC_ORBIT_RAD_MAX", False, 1000.0, 1.0, 10000.0, "nav", "orbit_rad_max_m", "largest orbit radius, m"),
     Tunable("MC_ORBIT_YAW_MOD", True, 0, 0, 4, "nav", "orbit_yaw_mode", "orbit yaw default: ORBIT_YAW_BEHAVIOUR 0..4"),

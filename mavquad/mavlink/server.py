@@ -26,6 +26,7 @@ from mavquad.mavlink.link import Address, Handler, Inbound, MavLink
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.manual_control import ManualControlInput
 from mavquad.mavlink.mission import MissionProtocol
+from mavquad.mavlink.offboard import OffboardService
 from mavquad.mavlink.orbit import OrbitStatus
 from mavquad.mavlink.params import ParamProtocol
 from mavquad.mavlink.shell import Shell
@@ -66,7 +67,7 @@ class SimRecorder(Protocol):
 
 ServiceFactory = Callable[["VehicleServer"], Service]
 SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration, FlightLog,
-                                        ManualControlInput, OrbitStatus, FollowTargetService)
+                                        ManualControlInput, OrbitStatus, FollowTargetService, OffboardService)
 
 
 class VehicleServer:

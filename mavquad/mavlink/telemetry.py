@@ -16,7 +16,7 @@ import numpy as np
 
 from mavquad.autopilot.modes import Landed, Mode
 from mavquad.autopilot.vehicle import Autopilot
-from mavquad.mavlink import identity, sensor_telemetry
+from mavquad.mavlink import identity, offboard, sensor_telemetry
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.units import quaternion, time_boot_ms, time_usec
 
@@ -142,6 +142,7 @@ BUILDERS: dict[int, Builder] = {
     m.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     m.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
     **sensor_telemetry.BUILDERS,
+    **offboard.BUILDERS,
 }
 
 # Hz on simulation time; between PX4's "normal" (GCS) and "onboard" (API) link rates
@@ -158,6 +159,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     m.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     **sensor_telemetry.DEFAULT_RATES_HZ,
+    **offboard.DEFAULT_RATES_HZ,
 }
 GATES: dict[int, Callable[[Autopilot], bool]] = sensor_telemetry.GATES  # streams sent only while their sensor is on
 

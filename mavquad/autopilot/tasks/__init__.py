@@ -14,7 +14,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol
 
 from mavquad.autopilot.modes import Mode, Outcome
-from mavquad.autopilot.tasks import follow_me, manual
+from mavquad.autopilot.tasks import follow_me, manual, offboard
 
 if TYPE_CHECKING:
     from mavquad.autopilot.vehicle import Autopilot
@@ -44,5 +44,6 @@ TASKS: dict[Mode, TaskFactory] = {
     Mode.POSCTL: manual.position_task,
     Mode.ALTCTL: manual.altitude_task,
     Mode.STABILIZED: manual.stabilized_task,
+    Mode.OFFBOARD: offboard.start,
     Mode.FOLLOW_ME: follow_me.follow_me,
 }
