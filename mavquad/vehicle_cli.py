@@ -92,6 +92,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="home position (default PX4 SITL's 47.397742,8.545594,488)")
     p.add_argument("--speedup", type=_positive, default=1.0, help="simulated time per wall time (default 1)")
     p.add_argument("--tlog", type=Path, help="record every MAVLink message in and out (tlog format)")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing: the 32-byte secret as 64 hex characters (docs/signing.md)")
     p.add_argument("--param-file", type=Path, help="tunable parameters to load at start (NAME VALUE lines)")
     p.add_argument("--save-params", type=Path, help="file that PREFLIGHT_STORAGE and exit write the parameters to")
     p.add_argument("--duration", type=_positive, help="stop after this many simulated seconds")
@@ -106,6 +108,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def run_vehicle(args: argparse.Namespace) -> int:
     from mavquad.mavlink.link import MavLink
     from mavquad.mavlink.server import VehicleServer
+    from mavquad.mavlink.signing import SigningKeyError, load_key
     from mavquad.param_file import read_param_file, write_param_file
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="mavquad: %(message)s")
@@ -119,13 +122,18 @@ def run_vehicle(args: argparse.Namespace) -> int:
             except TunableError as exc:
                 raise ParamsError(f"{args.param_file}: {exc}") from None
     try:
+        key = load_key(args.signing_key) if args.signing_key is not None else None
+    except SigningKeyError as exc:
+        print(f"mavquad sim: {exc}", file=sys.stderr)
+        return 2
+    try:
         log_dir = _log_dir(args)
     except OSError as exc:
         print(f"mavquad sim: cannot write flight logs to {args.log_dir}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     outs = args.out or [_address(a) for a in DEFAULT_OUTS]
     try:
-        link = MavLink(args.port, outs, sysid=args.sysid, bind_host=args.bind, tlog=args.tlog)
+        link = MavLink(args.port, outs, sysid=args.sysid, bind_host=args.bind, tlog=args.tlog, signing_key=key)
     except OSError as exc:
         print(f"mavquad sim: cannot use UDP {args.bind}:{args.port}: {exc.strerror}", file=sys.stderr)
         return 2

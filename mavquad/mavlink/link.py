@@ -2,7 +2,8 @@
 
 Every datagram is parsed on its own (a truncated or corrupted one cannot poison the next).
 What is not a valid MAVLink 2 message addressed to us is counted and dropped: bad CRC or
-framing, MAVLink 1 frames, messages targeted at another system. Peers are the ``--out``
+framing, MAVLink 1 frames, messages targeted at another system and, with a signing key, frames not
+correctly signed with it (``signing.py``). Peers are the ``--out``
 addresses plus every address that sent a valid message (MAVSDK ``udpout://``, MAVProxy, a second
 GCS); a learned peer silent for ``PEER_TIMEOUT_S`` of wall time is dropped. Outbound messages are
 packed once and sent to every peer.
@@ -21,6 +22,8 @@ from pathlib import Path
 from typing import BinaryIO
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from mavquad.mavlink.signing import REJECTED_REASON, Signing, SigningParser
 
 __all__ = ["Address", "Handler", "Inbound", "MavLink", "mavlink2"]
 
@@ -59,6 +62,7 @@ class MavLink:
     bind_host: str = "127.0.0.1"
     tlog: Path | None = None
     stats: Counter[str] = field(default_factory=Counter)
+    signing_key: bytes | None = None  # MAVLink 2 signing from the start (else off until SETUP_SIGNING)
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -68,8 +72,11 @@ class MavLink:
         self.port = self.sock.getsockname()[1]
         self._sink = _Sink()
         self.encoder = mavlink2.MAVLink(self._sink, srcSystem=self.sysid, srcComponent=self.compid)
-        self._parser = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        self._parser = SigningParser(None, srcSystem=self.sysid, srcComponent=self.compid)
         self._parser.robust_parsing = True
+        self.signing = Signing(self.encoder, self._parser, self.stats)
+        if self.signing_key is not None:
+            self.signing.enable(self.signing_key)
         self._learned: dict[Address, float] = {}
         self._tlog: BinaryIO | None = self.tlog.open("ab") if self.tlog is not None else None
 
@@ -86,7 +93,9 @@ class MavLink:
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: mavlink2.MAVLink_message, to: Address | None = None, wall_unix_s: float = 0.0) -> None:
-        """Pack ``msg`` once and send it to ``to`` or to every peer."""
+        """Pack ``msg`` once (signed, with a key) and send it to ``to`` or to every peer."""
+        if self.signing.active:
+            self.signing.stamp(wall_unix_s)
         self.encoder.send(msg)
         frame = self._sink.frame
         self.stats["tx"] += 1
@@ -136,7 +145,8 @@ class MavLink:
 
     def _accept(self, msg: mavlink2.MAVLink_message) -> bool:
         if msg.get_type() == "BAD_DATA":
-            self.stats["rx_bad_data"] += 1
+            if not (self.signing.active and msg.reason == REJECTED_REASON):  # the signing policy counted those
+                self.stats["rx_bad_data"] += 1
             return False
         buf = msg.get_msgbuf()
         if not buf or buf[0] != mavlink2.PROTOCOL_MARKER_V2:

@@ -30,6 +30,7 @@ from mavquad.mavlink.offboard import OffboardService
 from mavquad.mavlink.orbit import OrbitStatus
 from mavquad.mavlink.params import ParamProtocol
 from mavquad.mavlink.shell import Shell
+from mavquad.mavlink.signing_setup import SigningSetup
 from mavquad.mavlink.telemetry import Streams
 from mavquad.param_file import write_param_file
 
@@ -67,7 +68,8 @@ class SimRecorder(Protocol):
 
 ServiceFactory = Callable[["VehicleServer"], Service]
 SERVICES: tuple[ServiceFactory, ...] = (MissionProtocol, ParamProtocol, FtpServer, Shell, Calibration, FlightLog,
-                                        ManualControlInput, OrbitStatus, FollowTargetService, OffboardService)
+                                        ManualControlInput, OrbitStatus, FollowTargetService, OffboardService,
+                                        SigningSetup)
 
 
 class VehicleServer:
