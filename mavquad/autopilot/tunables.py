@@ -130,6 +130,17 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("FLW_TGT_RS", False, 0.1, 0.0, 1.0, "nav", "follow_rs", "target filter: 0 responsive..1 smooth"),
     Tunable("FLW_TGT_ALT_M", True, 0, 0, 2, "nav", "follow_alt_mode", "0 above home, 1 terrain, 2 target"),
     Tunable("FLW_TGT_MAX_VEL", False, 5.0, 0.0, 20.0, "nav", "follow_max_vel", "swing speed round target, m/s"),
+    # battery (autopilot.battery; PX4 names and units). battery_pack: a new full pack, between flights only;
+    # battery_est: the charge-state thresholds and the average current, live
+    Tunable("BAT1_CAPACITY", False, 5000.0, 50.0, 100000.0, "battery_pack", "capacity_mah", "pack capacity, mAh"),
+    Tunable("BAT1_N_CELLS", True, 4, 1, 16, "battery_pack", "cells", "cells in series"),
+    Tunable("BAT1_V_CHARGED", False, 4.2, 3.65, 4.5, "battery_pack", "v_charged", "resting cell voltage full, V"),
+    Tunable("BAT1_V_EMPTY", False, 3.5, 2.5, 3.6, "battery_pack", "v_empty", "resting cell voltage empty, V"),
+    Tunable("BAT1_R_INTERNAL", False, 0.005, 0.0, 0.2, "battery_pack", "r_internal_ohm", "per-cell resistance, Ohm"),
+    Tunable("BAT_LOW_THR", False, 0.15, 0.12, 0.5, "battery_est", "low_thr", "charge state LOW below this, 0..1"),
+    Tunable("BAT_CRIT_THR", False, 0.07, 0.05, 0.25, "battery_est", "crit_thr", "CRITICAL below this, 0..1"),
+    Tunable("BAT_EMERGEN_THR", False, 0.05, 0.03, 0.1, "battery_est", "emergen_thr", "EMERGENCY below this, 0..1"),
+    Tunable("BAT_AVRG_CURRENT", False, 15.0, 0.0, 500.0, "battery_est", "avrg_current_a", "average current start, A"),
 )
 
 _BY_NAME = {t.name: t for t in TUNABLES}

@@ -16,7 +16,7 @@ from collections import deque
 import numpy as np
 
 from mavquad.autopilot import airframe
-from mavquad.autopilot.battery import Battery
+from mavquad.autopilot.battery import BATTERY_GROUPS, PACK, Battery, BatteryParams
 from mavquad.autopilot.inputs import InputStream
 from mavquad.autopilot.mission import MissionItem, Nav
 from mavquad.autopilot.modes import OK, Landed, MissionState, Mode, Outcome, Verdict, denied
@@ -48,7 +48,7 @@ class Autopilot:
         self._vehicle = vehicle
         self._controller_params = controller
         self.values = airframe.defaults(vehicle, controller, model, options or ModelOptions())
-        self.battery = Battery()
+        self.battery = Battery(BatteryParams.from_values(self.values))
         self._values_version = 0
         self._limits_key: tuple[object, ...] = ()
         self._limits_cache = Limits()
@@ -433,13 +433,16 @@ class Autopilot:
         """Set tunable ``name``; returns the stored value or raises TunableError (old value kept)."""
         t = by_name(name)
         value = t.check(value)
-        if t.group == "airframe" and (self.armed or self.in_air):
-            raise TunableError("busy", f"{name}: the airframe can change only between flights (disarmed)")
+        if t.group in ("airframe", PACK) and (self.armed or self.in_air):
+            what = "battery" if t.group == PACK else "airframe"
+            raise TunableError("busy", f"{name}: the {what} can change only between flights (disarmed)")
         if t.group in ("paper_pd", "cascade") and getattr(self._controller_params, t.group) is None:
             raise TunableError("busy", f"{name}: the active controller is not {t.group}")
         old = self.values[name]
         self.values[name] = value
         self._values_version += 1
+        if t.group in BATTERY_GROUPS and value != old:
+            self.battery = self.battery.retuned(self.values, pack_changed=t.group == PACK)
         if t.group in ("airframe", "paper_pd", "cascade") and value != old:
             try:
                 self._build(self.x)

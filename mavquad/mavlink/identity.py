@@ -50,6 +50,8 @@ def system_status(ap: Autopilot) -> int:
 
 
 def sensor_health(ap: Autopilot) -> int:
-    """Everything healthy, except the pre-arm check after a crash or with an empty battery."""
+    """Everything healthy, except the pre-arm check after a crash or with an empty battery, and the battery
+    while it has a fault (collapsing or deeply discharged: PX4's battery health)."""
     unhealthy = ap.crashed is not None or ap.battery.remaining <= 0.05
-    return SENSORS & ~m.MAV_SYS_STATUS_PREARM_CHECK if unhealthy else SENSORS
+    health = SENSORS if ap.battery.healthy else SENSORS & ~m.MAV_SYS_STATUS_SENSOR_BATTERY
+    return health & ~m.MAV_SYS_STATUS_PREARM_CHECK if unhealthy else health

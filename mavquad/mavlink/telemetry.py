@@ -14,6 +14,7 @@ from typing import TypeAlias
 
 import numpy as np
 
+from mavquad.autopilot.battery import Battery, ChargeState
 from mavquad.autopilot.modes import Landed, Mode
 from mavquad.autopilot.vehicle import Autopilot
 from mavquad.mavlink import identity, offboard, sensor_telemetry
@@ -46,10 +47,11 @@ def heartbeat(enc: m.MAVLink, ap: Autopilot) -> Msg:
 
 
 def sys_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    """Load, sensors and the battery as BATTERY_STATUS reports it (total voltage, current, remaining)."""
     b = ap.battery
     return enc.sys_status_encode(identity.SENSORS, identity.SENSORS, identity.sensor_health(ap), 100,
-                                 round(b.voltage_v * 1000), round(b.current_a * 100), round(b.remaining * 100),
-                                 0, 0, 0, 0, 0, 0)
+                                 min(UINT16_MAX - 1, round(b.voltage_v * 1000)), _centiamps(b),
+                                 round(b.remaining * 100), 0, 0, 0, 0, 0, 0)
 
 
 def attitude(enc: m.MAVLink, ap: Autopilot) -> Msg:
@@ -91,13 +93,39 @@ def extended_sys_state(enc: m.MAVLink, ap: Autopilot) -> Msg:
     return enc.extended_sys_state_encode(m.MAV_VTOL_STATE_UNDEFINED, _LANDED[ap.landed])
 
 
+INT16_MAX, UINT16_MAX = 32767, 65535
+_CHARGE_STATE = {ChargeState.OK: m.MAV_BATTERY_CHARGE_STATE_OK, ChargeState.LOW: m.MAV_BATTERY_CHARGE_STATE_LOW,
+                 ChargeState.CRITICAL: m.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                 ChargeState.EMERGENCY: m.MAV_BATTERY_CHARGE_STATE_EMERGENCY}
+
+
+def _centiamps(b: Battery) -> int:
+    """Current in cA, held within int16 (a collapsing pack can exceed 327 A)."""
+    return min(INT16_MAX, round(b.current_a * 100))
+
+
+def _cell_voltages_mv(b: Battery) -> tuple[list[int], list[int]]:
+    """``voltages`` and ``voltages_ext`` (mV): each cell (all equal, as PX4 fills them) up to 14 cells,
+    else the total in cell 0 and its excess over UINT16_MAX - 1 in cell 1 (the MAVLink rule)."""
+    n = b.params.cells
+    if n > 14:
+        total = round(b.voltage_v * 1000)
+        first = min(total, UINT16_MAX - 1)
+        return [first, total - first if total > first else UINT16_MAX] + [UINT16_MAX] * 8, [0] * 4
+    cell = max(1, min(UINT16_MAX - 1, round(b.cell_voltage_v * 1000)))  # 0 is "not supported" in voltages_ext
+    return [cell] * min(n, 10) + [UINT16_MAX] * (10 - min(n, 10)), [cell] * max(0, n - 10) + [0] * (14 - max(n, 10))
+
+
 def battery_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    """The pack (autopilot/battery.py): cells, current, consumed mAh and hJ, remaining, time left, charge state."""
     b = ap.battery
-    cells = b.params.cells
-    cell_mv = round(b.voltage_v / cells * 1000)
-    voltages = [cell_mv] * cells + [65535] * (10 - cells)
-    return enc.battery_status_encode(0, m.MAV_BATTERY_FUNCTION_ALL, m.MAV_BATTERY_TYPE_LION, 32767, voltages,
-                                     round(b.current_a * 100), round(b.consumed_mah), -1, round(b.remaining * 100))
+    voltages, ext = _cell_voltages_mv(b)
+    faults = ((m.MAV_BATTERY_FAULT_OVER_CURRENT if b.collapsing else 0)
+              | (m.MAV_BATTERY_FAULT_DEEP_DISCHARGE if b.deep_discharge else 0))
+    return enc.battery_status_encode(0, m.MAV_BATTERY_FUNCTION_ALL, m.MAV_BATTERY_TYPE_LIPO, INT16_MAX, voltages,
+                                     _centiamps(b), round(b.consumed_mah), round(b.energy_j / 100),
+                                     round(b.remaining * 100), min(2**31 - 1, round(b.time_remaining_s)),
+                                     _CHARGE_STATE[b.charge_state], ext, m.MAV_BATTERY_MODE_UNKNOWN, faults)
 
 
 def home_position(enc: m.MAVLink, ap: Autopilot) -> Msg:
