@@ -1,4 +1,4 @@
-"""Command line: ``mavquad paper``, ``mavquad sim`` and ``mavquad demo``; a thin layer over the API.
+"""Command line: ``mavquad paper``, ``sim``, ``demo``, ``sweep`` and ``stability``; a thin layer over the API.
 
 Bad flags and files end with one readable line on stderr and exit code 2, never a traceback.
 """
@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from mavquad import demo, vehicle_cli
+from mavquad import demo, stability_cli, vehicle_cli
 from mavquad.params import ParamsError
 
 __all__ = ["main"]
@@ -71,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_paper(sub)
     vehicle_cli.add_parser(sub)
     demo.add_parser(sub)
+    stability_cli.add_parser(sub)
     return parser
 
 

@@ -16,10 +16,10 @@ LAYERS: tuple[tuple[str, ...], ...] = (  # lowest first; a module may import its
     ("mavquad.models",),
     ("mavquad.control",),
     ("mavquad.simulate", "mavquad.closed_loop", "mavquad.batch", "mavquad.experiment", "mavquad.report",
-     "mavquad.stability", "mavquad.sweep"),
+     "mavquad.stability", "mavquad.stability_map", "mavquad.sweep"),
     ("mavquad.autopilot", "mavquad.sensors", "mavquad.param_file"),
     ("mavquad.mavlink",),
-    ("mavquad.vehicle_cli", "mavquad.demo", "mavquad.cli", "mavquad.__main__"),
+    ("mavquad.vehicle_cli", "mavquad.demo", "mavquad.stability_cli", "mavquad.cli", "mavquad.__main__"),
 )
 
 
