@@ -36,6 +36,7 @@ __all__ = ["Autopilot"]
 LANDED_CONFIRM_S = 0.3  # on the ground this long while descending = landed
 IDLE_FRACTION = 0.3  # armed on the ground: rotors at this fraction of the hover speed
 BELOW_GROUND_M = 1.0  # landing setpoint goes this far below the ground so that contact is firm
+BATTERY_PERIOD_S = 0.02  # the battery is drained with the rotor power sampled this often (simulated s)
 
 
 class Autopilot:
@@ -80,6 +81,8 @@ class Autopilot:
         old = getattr(self, "flight", None)
         self.flight = Flight(self.model, self._rotor_command, x, self.dt_s, every)
         self._tick_s = self.flight.tick_s
+        self._battery_every = max(1, round(BATTERY_PERIOD_S / self._tick_s))
+        self._battery_ticks = 0
         if old is not None:
             self.flight.steps, self.flight.t_s = old.steps, old.t_s
         self._k_rotor = vehicle.rotor.torque_factor
@@ -546,7 +549,9 @@ class Autopilot:
         end = self.flight.tick(self._sp)
         if self.takeoff_at_s is None and self.armed and not self.flight.on_ground:
             self.takeoff_at_s = self.t_s
-        self.battery.drain(self.rotor_power_w() if self.armed else 0.0, self.tick_s)
+        if self._battery_ticks == 0:  # the pack changes slowly: drained for the next ~20 ms at today's power
+            self.battery.drain(self.rotor_power_w() if self.armed else 0.0, self._battery_every * self.tick_s)
+        self._battery_ticks = (self._battery_ticks + 1) % self._battery_every
         if end is not None:
             self.crashed = end
             self.armed, self.armed_at_s = False, None

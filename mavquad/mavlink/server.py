@@ -199,11 +199,12 @@ class VehicleServer:
             self._state = state
             self.heartbeat()
 
-    def _stream(self) -> None:
+    def _stream(self, wall_s: float) -> None:
+        """Streams due on simulated time; the heartbeat on simulated and on wall time."""
         enc, ap = self.link.encoder, self.ap
         for msg_id in self.streams.due(ap.t_s):
             self.send(telemetry.build(msg_id, enc, ap))
-        if ap.t_s - self._hb_sim >= HEARTBEAT_S or self.clock.wall_s() - self._hb_wall >= HEARTBEAT_S:
+        if ap.t_s - self._hb_sim >= HEARTBEAT_S or wall_s - self._hb_wall >= HEARTBEAT_S:
             self.heartbeat()
 
     def poll(self) -> None:
@@ -218,11 +219,12 @@ class VehicleServer:
             for hook in self._sim_hooks:
                 hook()
             self._after_change()
-            self._stream()
-            if self.clock.wall_s() - wall > SLICE_S:
+            now = self.clock.wall_s()
+            self._stream(now)
+            if now - wall > SLICE_S:
                 break
-        self._stream()
         now = self.clock.wall_s()
+        self._stream(now)
         for service in self.services:
             service.tick(now)
         self.link.prune(wall)
