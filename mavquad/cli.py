@@ -12,6 +12,7 @@ from pathlib import Path
 
 from mavquad import demo, stability_cli, vehicle_cli
 from mavquad.params import ParamsError
+from mavquad.sweep import cli as sweep_cli
 
 __all__ = ["main"]
 
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_paper(sub)
     vehicle_cli.add_parser(sub)
     demo.add_parser(sub)
+    sweep_cli.add_parser(sub)
     stability_cli.add_parser(sub)
     return parser
 
