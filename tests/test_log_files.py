@@ -74,7 +74,12 @@ def _fly(conn, profile: list[tuple[float, float]] | None = None) -> None:
 
 
 def _logs(root: Path) -> list[Path]:
-    return sorted(root.glob("*/*.ulg"))
+    for _ in range(100):  # the vehicle may remove an emptied date folder while we list it
+        try:
+            return sorted(root.glob("*/*.ulg"))
+        except FileNotFoundError:
+            continue
+    raise AssertionError(f"could not list {root}")
 
 
 @pytest.fixture(scope="module")
