@@ -99,7 +99,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
               f"(mixer {base.controller.mixer}, "
               f"rate {base.controller.rate_hz:g} Hz), {base.sim.duration_s:g} s at dt {base.sim.dt_s:g} s; "
               f"controller built for the {'base' if args.controller_for == 'base' else 'varied'} vehicle.")
-    t = report.table(spec, KEYS, rows, summary, args.lost_m)
+    linear = None
+    if args.boundary:
+        from mavquad.sweep.overlay import predict
+
+        linear = predict([values for values, _ in rows], configs)
+    t = report.table(spec, KEYS, rows, summary, args.lost_m, linear)
     paths = report.write_all(out, t, spec, header, args.lost_m, figures=not args.no_figures)
     counts = {o: n for o in report.OUTCOMES if (n := t["outcome"].to_pylist().count(o))}
     print(f"flew {flown} flights ({len(batch) - flown} from the journal), {len(batch)} in all: "
@@ -134,6 +139,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="an existing Dask scheduler (default: an embedded LocalCluster, one worker per core)")
     p.add_argument("--task-s", type=float, default=None, metavar="S",
                    help="estimated compute per Dask task (default 1 s)")
+    p.add_argument("--boundary", action="store_true",
+                   help="add each flight's linear stability verdict (mavquad.stability) to the table and draw the "
+                        "predicted boundary over the maps")
     p.add_argument("--no-figures", action="store_true", help="tables and summary only")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--list-keys", action="store_true", help="list every sweepable key and exit")

@@ -8,7 +8,10 @@ rate carries its 95 % Wilson score interval.
 
 Figures: for two varied keys, a map of outcome and one of RMS error over them (one per value of
 a third varied key, side by side); for one, curves of the errors against it; for a Monte Carlo,
-distributions of the errors and tilt and each sampled key against the RMS error.
+distributions of the errors and tilt and each sampled key against the RMS error. With the linear
+prediction (``table(..., linear=)``, ``mavquad.sweep.overlay``) the table gains ``linear_stable``
+and ``linear_radius`` and the maps draw the predicted boundary over the cells: a black edge
+between cells of opposite verdict, hatching on the predicted-unstable ones.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from mavquad.sweep.keys import Key, Value
+from mavquad.sweep.overlay import Prediction
 from mavquad.sweep.spec import SweepSpec
 
 __all__ = ["LOST_M", "OUTCOMES", "outcome_labels", "table", "wilson", "write_all"]
@@ -52,8 +56,9 @@ def wilson(failures: int, n: int, z: float = 1.959963984540054) -> tuple[float, 
 
 
 def table(spec: SweepSpec, keys: Mapping[str, Key], rows: Sequence[tuple[dict[str, Value], int]],
-          summary: np.ndarray, lost_m: float = LOST_M) -> pa.Table:
-    """One row per flight: its index, each varied key under its own name, sample and seed, outcome, figures."""
+          summary: np.ndarray, lost_m: float = LOST_M, linear: Sequence[Prediction] | None = None) -> pa.Table:
+    """One row per flight: its index, each varied key under its own name, sample and seed, outcome, figures;
+    with ``linear``, each flight's linear verdict and spectral radius."""
     cols: dict[str, pa.Array] = {"flight": pa.array(np.arange(len(rows)), pa.int64())}
     for name in spec.keys:
         kind = keys[name].kind
@@ -65,6 +70,9 @@ def table(spec: SweepSpec, keys: Mapping[str, Key], rows: Sequence[tuple[dict[st
     cols["outcome"] = pa.array(outcome_labels(summary, lost_m), pa.string())
     for name in METRICS:
         cols[name] = pa.array(summary[name], pa.float64())
+    if linear is not None:
+        cols["linear_stable"] = pa.array([p.stable for p in linear], pa.bool_())
+        cols["linear_radius"] = pa.array([p.radius for p in linear], pa.float64())
     return pa.table(cols)
 
 
@@ -121,6 +129,22 @@ def _label(v: Value) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
+def _draw_boundary(ax: object, stable: np.ndarray) -> None:
+    """Black edges between cells of opposite predicted verdict; hatching on predicted-unstable cells."""
+    from matplotlib.patches import Rectangle
+
+    ny, nx = stable.shape
+    for iy in range(ny):
+        for ix in range(nx):
+            if stable[iy, ix] == 0:
+                ax.add_patch(Rectangle((ix - 0.5, iy - 0.5), 1, 1, fill=False, hatch="///", lw=0,  # type: ignore[attr-defined]
+                                       edgecolor="0.15", alpha=0.45))
+            if ix + 1 < nx and {stable[iy, ix], stable[iy, ix + 1]} == {0.0, 1.0}:
+                ax.plot([ix + 0.5, ix + 0.5], [iy - 0.5, iy + 0.5], color="k", lw=2.5)  # type: ignore[attr-defined]
+            if iy + 1 < ny and {stable[iy, ix], stable[iy + 1, ix]} == {0.0, 1.0}:
+                ax.plot([ix - 0.5, ix + 0.5], [iy + 0.5, iy + 0.5], color="k", lw=2.5)  # type: ignore[attr-defined]
+
+
 def _maps(plt: object, t: pa.Table, spec: SweepSpec, out: Path) -> list[Path]:
     """Outcome and RMS maps over the first two varied keys; one panel per value of a third."""
     from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
@@ -129,15 +153,19 @@ def _maps(plt: object, t: pa.Table, spec: SweepSpec, out: Path) -> list[Path]:
     facets: tuple[Value | None, ...] = spec.varies[2].values if len(spec.varies) > 2 else (None,)
     data = t.to_pylist()
     single = not spec.monte_carlo
+    boundary = single and "linear_stable" in t.column_names
     paths = []
     for what in ("outcome", "rms"):
         fig, axes = plt.subplots(1, len(facets), figsize=(4.2 * len(facets) + 1.2, 4.2), squeeze=False)  # type: ignore[attr-defined]
         for ax, facet in zip(axes[0], facets, strict=True):
             grid = np.full((len(vy.values), len(vx.values)), np.nan)
+            stable = np.full_like(grid, np.nan)  # 1 predicted stable, 0 unstable, NaN no verdict
             for iy, y in enumerate(vy.values):
                 for ix, x in enumerate(vx.values):
                     cell = [r for r in data if r[vx.key] == x and r[vy.key] == y
                             and (facet is None or r[spec.varies[2].key] == facet)]
+                    if boundary and cell[0]["linear_stable"] is not None:
+                        stable[iy, ix] = float(cell[0]["linear_stable"])
                     if what == "rms":
                         rms = [r["rms_error_m"] for r in cell if r["rms_error_m"] == r["rms_error_m"]]
                         grid[iy, ix] = np.median(rms) if rms else np.nan
@@ -156,6 +184,8 @@ def _maps(plt: object, t: pa.Table, spec: SweepSpec, out: Path) -> list[Path]:
             else:
                 im = ax.imshow(grid, origin="lower", aspect="auto", cmap="Reds", vmin=0, vmax=1)
                 fig.colorbar(im, ax=ax, label="failure rate")
+            if boundary:
+                _draw_boundary(ax, stable)
             ax.set_xticks(range(len(vx.values)), [_label(v) for v in vx.values], rotation=60, fontsize=7)
             ax.set_yticks(range(len(vy.values)), [_label(v) for v in vy.values], fontsize=7)
             ax.set_xlabel(vx.key)
@@ -165,8 +195,11 @@ def _maps(plt: object, t: pa.Table, spec: SweepSpec, out: Path) -> list[Path]:
         if what == "outcome" and single:
             from matplotlib.patches import Patch
 
-            fig.legend(handles=[Patch(color=c, label=o) for c, o in zip(_COLOURS, OUTCOMES, strict=True)],
-                       loc="upper center", ncol=len(OUTCOMES), fontsize=8, frameon=False)
+            handles = [Patch(color=c, label=o) for c, o in zip(_COLOURS, OUTCOMES, strict=True)]
+            if boundary:
+                handles += [plt.Line2D([], [], color="k", lw=2.5, label="linear boundary"),  # type: ignore[attr-defined]
+                            Patch(facecolor="white", edgecolor="0.15", hatch="///", label="predicted unstable")]
+            fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=8, frameon=False)
         fig.tight_layout(rect=(0, 0, 1, 0.92))
         path = out / f"sweep_{what}_map.png"
         fig.savefig(path, dpi=110)
