@@ -8,6 +8,7 @@ leaves the vehicle safe (lands it if airborne, disarms it on the ground) and exi
 
     python fly_mission.py                                   # paper's mission, udpin://0.0.0.0:14540
     python fly_mission.py --mission paper.plan --log flight.csv --summary summary.json
+    python fly_mission.py --fence fence.plan                # the fence and rally points first, then the mission
 """
 
 from __future__ import annotations
@@ -24,8 +25,10 @@ from pathlib import Path
 from log_telemetry import TelemetryLogger, connect, mavsdk_logging
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.geofence import GeofenceAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon
 from mavsdk.plugins.mission_raw import MissionItem
 from mavsdk.plugins.telemetry import LandedState
 from mission_files import (
@@ -33,11 +36,14 @@ from mission_files import (
     NAV_LAND,
     NAV_TAKEOFF,
     NAV_WAYPOINT,
+    Fence,
     Home,
     Item,
     MissionFileError,
+    Rally,
     global_to_local,
     paper_mission,
+    read_fence,
     read_mission,
     relocate,
     write_mission,
@@ -77,6 +83,39 @@ def to_raw(items: list[Item]) -> list[MissionItem]:
     return [MissionItem(i, it.frame, it.command, 1 if i == 0 else 0, int(it.autocontinue), *it.params,
                         round(it.lat_deg * 1e7), round(it.lon_deg * 1e7), it.alt_m, 0)
             for i, it in enumerate(items)]
+
+
+FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_RALLY_POINT, MISSION_TYPE_RALLY = 6, 5100, 2
+
+
+def fence_data(fence: Fence) -> GeofenceData:
+    """MAVSDK's geofence for a .plan fence."""
+    def kind(inclusion: bool) -> FenceType:
+        return FenceType.INCLUSION if inclusion else FenceType.EXCLUSION
+
+    return GeofenceData([Polygon([Point(*v) for v in p.points], kind(p.inclusion)) for p in fence.polygons],
+                        [Circle(Point(*c.center), c.radius_m, kind(c.inclusion)) for c in fence.circles])
+
+
+def rally_raw(rally: Rally) -> list[MissionItem]:
+    """MAVSDK raw rally items (MAV_CMD_NAV_RALLY_POINT, altitude above home)."""
+    return [MissionItem(i, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_RALLY_POINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                        round(lat * 1e7), round(lon * 1e7), alt, MISSION_TYPE_RALLY)
+            for i, (lat, lon, alt) in enumerate(rally)]
+
+
+async def upload_fence(path: Path, plugins: Plugins) -> None:
+    """Upload the fence and rally points of a .plan (the vehicle refuses a bad one: a Failure)."""
+    fence, rally = read_fence(path)
+    try:
+        if fence.polygons or fence.circles:
+            await plugins.geofence.upload_geofence(fence_data(fence))
+        if rally:
+            await plugins.mission.upload_rally_points(rally_raw(rally))
+    except Exception as exc:
+        raise Failure(f"fence upload rejected: {exc}") from None
+    print(f"fence: {len(fence.polygons)} polygons, {len(fence.circles)} circles, {len(rally)} rally points "
+          "uploaded", flush=True)
 
 
 def _same(a: float, b: float) -> bool:
@@ -139,10 +178,11 @@ class Plugins:
     tel: TelemetryAsync
     action: ActionAsync
     mission: MissionRawAsync
+    geofence: GeofenceAsync
 
     @classmethod
     def of(cls, system: System) -> Plugins:
-        return cls(TelemetryAsync(system), ActionAsync(system), MissionRawAsync(system))
+        return cls(TelemetryAsync(system), ActionAsync(system), MissionRawAsync(system), GeofenceAsync(system))
 
 
 async def make_safe(action: ActionAsync, tel: TelemetryAsync) -> str:
@@ -172,6 +212,8 @@ async def fly(args: argparse.Namespace, system: System, plugins: Plugins) -> dic
             items = relocate(items, file_home, home)
     if args.save_mission is not None:
         write_mission(args.save_mission, home, items)
+    if args.fence is not None:
+        await upload_fence(args.fence, plugins)
     raw = to_raw(items)
     try:
         await mission.upload_mission(raw)
@@ -298,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--url", default="udpin://0.0.0.0:14540", help="MAVSDK connection URL")
     ap.add_argument("--mission", type=Path, help=".plan or QGC WPL 110 file (default: the paper's mission)")
     ap.add_argument("--relocate", action="store_true", help="move the file's mission to the vehicle's home")
+    ap.add_argument("--fence", type=Path, help=".plan whose geoFence and rallyPoints are uploaded before the mission")
     ap.add_argument("--save-mission", type=Path, help="write the mission flown (.plan, or WPL for other suffixes)")
     ap.add_argument("--log", type=Path, help="telemetry CSV written while flying")
     ap.add_argument("--rate", type=float, default=10.0, help="telemetry rows per second (default 10)")
@@ -310,12 +353,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--verbose", action="store_true", help="show MAVSDK's info and debug log")
     args = ap.parse_args(argv)
     mavsdk_logging(args.verbose)
-    if args.mission is not None:
-        try:  # a bad file fails before any vehicle is contacted
+    try:  # a bad file fails before any vehicle is contacted
+        if args.mission is not None:
             read_mission(args.mission)
-        except MissionFileError as exc:
-            print(f"fly_mission: {exc}", file=sys.stderr)
-            return 2
+        if args.fence is not None:
+            read_fence(args.fence)
+    except MissionFileError as exc:
+        print(f"fly_mission: {exc}", file=sys.stderr)
+        return 2
     try:
         return asyncio.run(_main(args))
     except KeyboardInterrupt:

@@ -2,7 +2,10 @@
 
 Plain data and the standard library plus pymap3d; nothing here knows about any particular
 vehicle. A mission is a list of :class:`Item` (one MAVLink MISSION_ITEM_INT each, latitude and
-longitude in degrees) plus the planned home position. Errors name the line or the key at fault.
+longitude in degrees) plus the planned home position. A ``.plan`` also carries the geofence
+(:class:`Fence`: polygons and circles, each inclusion or exclusion) and rally points (latitude,
+longitude, altitude above home), read by :func:`read_fence` and written by :func:`write_plan`.
+Errors name the line or the key at fault.
 
 The paper's mission (``paper_mission``) is built from local metres around a home position:
 x North, y East, z Up (altitude above home), heading clockwise from North, so the paper's
@@ -23,7 +26,8 @@ from pathlib import Path
 
 import pymap3d
 
-__all__ = ["Home", "Item", "MissionFileError", "paper_mission", "read_mission", "write_mission"]
+__all__ = ["Circle", "Fence", "Home", "Item", "MissionFileError", "Polygon", "paper_mission", "read_fence",
+           "read_mission", "write_mission"]
 
 NAV_WAYPOINT, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 16, 21, 22, 178
 FRAME_GLOBAL, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT = 0, 2, 3
@@ -52,6 +56,32 @@ class Item:
     lon_deg: float = 0.0
     alt_m: float = 0.0
     autocontinue: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Polygon:
+    """A fence polygon, vertices (lat, lon) in degrees, in order, not closed."""
+
+    points: tuple[tuple[float, float], ...]
+    inclusion: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Circle:
+    """A fence circle, centre (lat, lon) in degrees, radius in metres."""
+
+    center: tuple[float, float]
+    radius_m: float
+    inclusion: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Fence:
+    polygons: tuple[Polygon, ...] = ()
+    circles: tuple[Circle, ...] = ()
+
+
+Rally = tuple[tuple[float, float, float], ...]  # (lat deg, lon deg, altitude above home m) each
 
 
 def local_to_global(home: Home, north_m: float, east_m: float) -> tuple[float, float]:
@@ -97,19 +127,84 @@ def _num(v: object, where: str) -> float:
     return float(v)
 
 
-def _key(d: dict, key: str, where: str) -> object:  # type: ignore[type-arg]
+def _key(d: object, key: str, where: str) -> object:
     if not isinstance(d, dict) or key not in d:
         raise MissionFileError(f"{where}: missing key {key!r}")
     return d[key]
 
 
-def read_plan(path: Path) -> tuple[Home, list[Item]]:
+def _plan_doc(path: Path) -> dict:  # type: ignore[type-arg]
     try:
         doc = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise MissionFileError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    except OSError as exc:
+        raise MissionFileError(f"{path}: cannot read ({exc.strerror})") from None
     if _key(doc, "fileType", str(path)) != "Plan":
         raise MissionFileError(f"{path}: fileType: expected 'Plan', got {doc['fileType']!r}")
+    return doc  # type: ignore[no-any-return]
+
+
+def _list(v: object, where: str) -> list:  # type: ignore[type-arg]
+    if not isinstance(v, list):
+        raise MissionFileError(f"{where}: expected a list")
+    return v
+
+
+def _coords(v: object, n: int, where: str) -> tuple[float, ...]:
+    """``n`` finite numbers in a list (a [lat, lon] or [lat, lon, alt]) with latitude and longitude in range."""
+    if not isinstance(v, list) or len(v) != n:
+        raise MissionFileError(f"{where}: expected [{', '.join(('lat', 'lon', 'alt')[:n])}]")
+    c = tuple(_num(x, where) for x in v)
+    if not all(math.isfinite(x) for x in c) or abs(c[0]) > 90 or abs(c[1]) > 180:
+        raise MissionFileError(f"{where}: latitude/longitude out of range or not finite: {v!r}")
+    return c
+
+
+def _inclusion(d: dict, where: str) -> bool:  # type: ignore[type-arg]
+    inclusion = _key(d, "inclusion", where)
+    if not isinstance(inclusion, bool):
+        raise MissionFileError(f"{where}.inclusion: expected true or false, got {inclusion!r}")
+    return inclusion
+
+
+def _object(doc: dict, key: str, path: Path) -> dict:  # type: ignore[type-arg]
+    v = doc.get(key, {})
+    if not isinstance(v, dict):
+        raise MissionFileError(f"{path}: {key}: expected an object")
+    return v
+
+
+def read_fence(path: Path) -> tuple[Fence, Rally]:
+    """The geofence and rally points of a ``.plan`` (absent sections: none)."""
+    doc = _plan_doc(path)
+    fence_v, rally_v = _object(doc, "geoFence", path), _object(doc, "rallyPoints", path)
+    where = f"{path}: geoFence"
+    polygons = []
+    for i, p in enumerate(_list(fence_v.get("polygons", []), f"{where}.polygons")):
+        w = f"{where}.polygons[{i}]"
+        points = _list(_key(p, "polygon", w), f"{w}.polygon")
+        if len(points) < 3:
+            raise MissionFileError(f"{w}.polygon: expected at least 3 vertices, got {len(points)}")
+        verts = tuple(_coords(v, 2, f"{w}.polygon[{k}]") for k, v in enumerate(points))
+        polygons.append(Polygon(tuple((v[0], v[1]) for v in verts), _inclusion(p, w)))
+    circles = []
+    for i, c in enumerate(_list(fence_v.get("circles", []), f"{where}.circles")):
+        w = f"{where}.circles[{i}]"
+        circle = _key(c, "circle", w)
+        center = _coords(_key(circle, "center", f"{w}.circle"), 2, f"{w}.circle.center")
+        radius = _num(_key(circle, "radius", f"{w}.circle"), f"{w}.circle.radius")
+        if not (math.isfinite(radius) and radius > 0):
+            raise MissionFileError(f"{w}.circle.radius: expected a number > 0, got {radius}")
+        circles.append(Circle((center[0], center[1]), radius, _inclusion(c, w)))
+    where = f"{path}: rallyPoints"
+    points = _list(rally_v.get("points", []), f"{where}.points")
+    rally = tuple(_coords(v, 3, f"{where}.points[{k}]") for k, v in enumerate(points))
+    return Fence(tuple(polygons), tuple(circles)), tuple((r[0], r[1], r[2]) for r in rally)
+
+
+def read_plan(path: Path) -> tuple[Home, list[Item]]:
+    doc = _plan_doc(path)
     mission = _key(doc, "mission", str(path))
     where = f"{path}: mission"
     home_v = _key(mission, "plannedHomePosition", where)
@@ -140,7 +235,8 @@ def _json_num(v: float) -> float | None:
     return None if math.isnan(v) else v
 
 
-def write_plan(path: Path, home: Home, items: list[Item]) -> None:
+def write_plan(path: Path, home: Home, items: list[Item], fence: Fence = Fence(), rally: Rally = ()) -> None:
+    """A QGroundControl ``.plan`` with the mission and, when given, the geofence and rally points."""
     plan_items = []
     for i, it in enumerate(items):
         params = [*it.params, it.lat_deg, it.lon_deg, it.alt_m]
@@ -148,8 +244,11 @@ def write_plan(path: Path, home: Home, items: list[Item]) -> None:
                            "doJumpId": i + 1, "frame": it.frame, "params": [_json_num(v) for v in params],
                            "Altitude": _json_num(it.alt_m), "AltitudeMode": 1, "AMSLAltAboveTerrain": None})
     doc = {"fileType": "Plan", "version": 1, "groundStation": "mavquad gcs_scripts",
-           "geoFence": {"circles": [], "polygons": [], "version": 2},
-           "rallyPoints": {"points": [], "version": 2},
+           "geoFence": {"circles": [{"circle": {"center": list(c.center), "radius": c.radius_m},
+                                     "inclusion": c.inclusion, "version": 1} for c in fence.circles],
+                        "polygons": [{"inclusion": p.inclusion, "polygon": [list(v) for v in p.points], "version": 1}
+                                     for p in fence.polygons], "version": 2},
+           "rallyPoints": {"points": [list(r) for r in rally], "version": 2},
            "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 5, "hoverSpeed": 5,
                        "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m], "items": plan_items}}
     path.write_text(json.dumps(doc, indent=2) + "\n")
@@ -161,7 +260,7 @@ def read_wpl(path: Path) -> tuple[Home, list[Item]]:
     lines = [(n, ln.strip()) for n, ln in enumerate(path.read_text().splitlines(), 1) if ln.strip()]
     if not lines or not lines[0][1].startswith("QGC WPL"):
         raise MissionFileError(f"{path}:1: expected the header '{WPL_HEADER}'")
-    rows = []
+    rows: list[tuple[int, Item]] = []
     for n, line in lines[1:]:
         f = line.split("\t") if "\t" in line else line.split()
         if len(f) != 12:

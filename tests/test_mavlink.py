@@ -180,12 +180,11 @@ def test_abandoned_upload_times_out_and_old_mission_kept(vehicle):
     assert len(download(conn)) == len(GOOD)
 
 
-def test_fence_and_rally_unsupported_and_too_many_items(vehicle):
-    _, conn = vehicle
-    for mission_type in (m.MAV_MISSION_TYPE_FENCE, m.MAV_MISSION_TYPE_RALLY):
-        conn.mav.mission_count_send(1, 1, 2, mission_type)
-        ack = wait_for(conn, "MISSION_ACK")
-        assert (ack.type, ack.mission_type) == (m.MAV_MISSION_UNSUPPORTED, mission_type)
+def test_unknown_mission_type_unsupported_and_too_many_items(vehicle):
+    _, conn = vehicle  # fence and rally uploads: tests/test_geofence.py
+    conn.mav.mission_count_send(1, 1, 2, m.MAV_MISSION_TYPE_ALL)
+    ack = wait_for(conn, "MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (m.MAV_MISSION_UNSUPPORTED, m.MAV_MISSION_TYPE_ALL)
     conn.mav.mission_count_send(1, 1, 60_000, 0)
     assert wait_for(conn, "MISSION_ACK").type == m.MAV_MISSION_NO_SPACE
 

@@ -103,7 +103,7 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("SDLOG_MODE", True, 0, -1, 0, "nav", "log_mode", "flight log: -1 off, 0 from arming to disarming"),
     # manual flight: POSCTL, ALTCTL, STABILIZED (autopilot.tasks.manual; PX4 names, defaults and bounds)
     Tunable("COM_RC_LOSS_T", False, 0.5, 0.0, 35.0, "nav", "rc_loss_s", "manual input lost after this, s"),
-    Tunable("NAV_RCL_ACT", True, 2, 0, 6, "nav", "rc_loss_act", "on loss: 1 Hold, 2 Return, 3 Land (0/5/6: doc)"),
+    Tunable("NAV_RCL_ACT", True, 2, 0, 6, "nav", "rc_loss_act", "on loss: 1 Hold 2 Return 3 Land 5 Term 6 Disarm"),
     Tunable("MPC_HOLD_DZ", False, 0.1, 0.0, 1.0, "nav", "hold_dz", "stick deadzone (position/altitude), 0..1"),
     Tunable("MPC_XY_MAN_EXPO", False, 0.6, 0.0, 1.0, "nav", "xy_expo", "horizontal stick expo, 0 linear..1 cubic"),
     Tunable("MPC_Z_MAN_EXPO", False, 0.6, 0.0, 1.0, "nav", "z_expo", "throttle stick expo, 0 linear..1 cubic"),
@@ -117,7 +117,7 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("MPC_THR_CURVE", True, 0, 0, 2, "nav", "thr_curve", "throttle curve: 0/2 centre = hover, 1 linear"),
     # offboard (autopilot.tasks.offboard; PX4 names, defaults and bounds)
     Tunable("COM_OF_LOSS_T", False, 1.0, 0.0, 60.0, "nav", "of_loss_s", "offboard setpoints lost after this, s"),
-    Tunable("COM_OBL_RC_ACT", True, 0, 0, 7, "nav", "obl_act", "offboard loss: 0 Pos 1 Alt 2 Man 3 RTL 4 Land 5 Hold"),
+    Tunable("COM_OBL_RC_ACT", True, 0, 0, 7, "nav", "obl_act", "offboard loss: 0 Pos..5 Hold, 6 Term, 7 Disarm"),
     Tunable("MC_ROLLRATE_MAX", False, 220.0, 0.0, 1800.0, "nav", "roll_rate_max", "roll rate limit, deg/s"),
     Tunable("MC_PITCHRATE_MAX", False, 220.0, 0.0, 1800.0, "nav", "pitch_rate_max", "pitch rate limit, deg/s"),
     Tunable("MC_YAWRATE_MAX", False, 200.0, 0.0, 1800.0, "nav", "yaw_rate_max", "yaw rate limit, deg/s"),
@@ -141,6 +141,16 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("BAT_CRIT_THR", False, 0.07, 0.05, 0.25, "battery_est", "crit_thr", "CRITICAL below this, 0..1"),
     Tunable("BAT_EMERGEN_THR", False, 0.05, 0.03, 0.1, "battery_est", "emergen_thr", "EMERGENCY below this, 0..1"),
     Tunable("BAT_AVRG_CURRENT", False, 15.0, 0.0, 500.0, "battery_est", "avrg_current_a", "average current start, A"),
+    # geofence and return (autopilot.geofence; PX4 names, defaults and bounds)
+    Tunable("GF_ACTION", True, 2, 0, 5, "nav", "gf_action", "breach: 0 none 1 warn 2 Hold 3 Return 4 term 5 Land"),
+    Tunable("GF_MAX_HOR_DIST", False, 0.0, 0.0, 10000.0, "nav", "gf_max_hor_m", "max distance from home, m; 0 off"),
+    Tunable("GF_MAX_VER_DIST", False, 0.0, 0.0, 10000.0, "nav", "gf_max_ver_m", "max height above home, m; 0 off"),
+    Tunable("RTL_TYPE", True, 0, 0, 3, "nav", "rtl_type", "0 closest of home/rally, 1 rally, 2/3 see docs"),
+    # failsafes and failure injection (autopilot.failsafe, autopilot.failures; PX4 names, defaults and bounds)
+    Tunable("NAV_DLL_ACT", True, 0, 0, 6, "nav", "dll_act", "link loss: 0 off 1 Hold 2 Return 3 Land 5 term 6 disarm"),
+    Tunable("COM_DL_LOSS_T", False, 10.0, 5.0, 300.0, "nav", "dl_loss_s", "no GCS heartbeat this long = link lost, s"),
+    Tunable("COM_LOW_BAT_ACT", True, 0, 0, 3, "nav", "low_bat_act", "0 warn, 1 Return, 2 Land, 3 Return then Land"),
+    Tunable("SYS_FAILURE_EN", True, 0, 0, 1, "nav", "failure_en", "failure injection: 0 off, 1 on"),
 )
 
 _BY_NAME = {t.name: t for t in TUNABLES}

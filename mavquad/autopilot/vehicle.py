@@ -16,7 +16,10 @@ from collections import deque
 import numpy as np
 
 from mavquad.autopilot import airframe
-from mavquad.autopilot.battery import BATTERY_GROUPS, PACK, Battery, BatteryParams
+from mavquad.autopilot.battery import BATTERY_GROUPS, PACK, Battery, BatteryParams, ChargeState
+from mavquad.autopilot.failsafe import Action, Failsafe
+from mavquad.autopilot.failures import Failures, Unit
+from mavquad.autopilot.geofence import Geofence, RallyPoint, mission_violation, rtl_destination
 from mavquad.autopilot.inputs import InputStream
 from mavquad.autopilot.mission import MissionItem, Nav
 from mavquad.autopilot.modes import OK, Landed, MissionState, Mode, Outcome, Verdict, denied
@@ -37,6 +40,15 @@ LANDED_CONFIRM_S = 0.3  # on the ground this long while descending = landed
 IDLE_FRACTION = 0.3  # armed on the ground: rotors at this fraction of the hover speed
 BELOW_GROUND_M = 1.0  # landing setpoint goes this far below the ground so that contact is firm
 BATTERY_PERIOD_S = 0.02  # the battery is drained with the rotor power sampled this often (simulated s)
+FAILSAFE_PERIOD_S = 0.05  # the failsafe conditions are evaluated this often (simulated s), and at once on input loss
+_NO_POSITION_MODES = (Mode.ALTCTL, Mode.STABILIZED)  # the modes that fly without a position estimate
+_ACTION_MODES = {  # a failsafe action -> the modes tried in turn (PX4's fallthrough in getSelectedAction)
+    Action.FALLBACK_POSCTL: (Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED, Mode.HOLD, Mode.RTL, Mode.LAND),
+    Action.FALLBACK_ALTCTL: (Mode.ALTCTL, Mode.STABILIZED, Mode.HOLD, Mode.RTL, Mode.LAND),
+    Action.FALLBACK_STAB: (Mode.STABILIZED, Mode.HOLD, Mode.RTL, Mode.LAND),
+    Action.HOLD: (Mode.HOLD, Mode.RTL, Mode.LAND), Action.RTL: (Mode.RTL, Mode.LAND), Action.LAND: (Mode.LAND,),
+    Action.DESCEND: (Mode.LAND,), Action.DISARM: (Mode.LAND,),  # Descend: in place; Disarm: land, then disarm
+}
 
 
 class Autopilot:
@@ -58,6 +70,8 @@ class Autopilot:
         self.mission: list[MissionItem] = []
         self.mission_current = 0
         self.mission_state = MissionState.NO_MISSION
+        self.geofence = Geofence((), ())  # set by the fence upload (mavlink.mission)
+        self.rally: tuple[RallyPoint, ...] = ()  # set by the rally upload
         self.armed = False
         self._task: FlightTask | None = None
         self._mode = Mode.HOLD
@@ -69,6 +83,17 @@ class Autopilot:
         self.flight_number = 0  # arming count since boot (FLIGHT_INFORMATION, log names)
         self.armed_at_s: float | None = None  # simulated time of the last arming, None when disarmed
         self.takeoff_at_s: float | None = None  # simulated time the last flight left the ground
+        self.failures = Failures()  # injected failures (MAV_CMD_INJECT_FAILURE)
+        self.failsafe = Failsafe()  # PX4's failsafe arbitration (autopilot.failsafe)
+        self.terminated = False  # flight termination: rotors off until reboot
+        self.gcs_heartbeat_s: float | None = None  # simulated time of the last GCS HEARTBEAT, None: never
+        self.fence_breach: str | None = None  # why the vehicle is outside its fence now (FENCE_STATUS)
+        self.fence_breach_count = 0
+        self.fence_breach_s = 0.0  # simulated time of the last breach
+        self._user_mode = Mode.HOLD  # the mode the operator wants (PX4's user intended mode)
+        self._user_task: FlightTask | None = None  # ... and its task, whose input loss is a condition
+        self._fs_mode = Mode.HOLD  # the mode after the failsafe's last look: any other is someone else's change
+        self._fs_next_s = 0.0
         self._build(hover_state())
         self._reset_navigation()
 
@@ -101,6 +126,7 @@ class Autopilot:
         self._landed_time: float | None = None
         self._hold_until: float | None = None
         self._rtl_phase = 0
+        self._rtl_dest = (0.0, 0.0)  # where RTL lands: home or a rally point (RTL_TYPE)
         self._speed_override: float | None = None
         self._sp: ControlSetpoint = Setpoint((x[0], x[1], x[2]), yaw_rad=x[5])
 
@@ -196,6 +222,13 @@ class Autopilot:
             return denied("Arming denied: not on the ground")
         if self.battery.remaining <= 0.05 and not force:
             return denied("Arming denied: battery empty")
+        if self.terminated:
+            return denied("Arming denied: flight terminated; reboot to reset")
+        failed = [u.value for u in (Unit.GYRO, Unit.ACCEL, Unit.GPS) if self.failures.off(u)]
+        if failed and not force:
+            return denied(f"Arming denied: {', '.join(failed)} failed")  # PX4's preflight sensor checks
+        if not force and self.values["GF_ACTION"] != 0 and self.geofence.breach(self.x[:3].tolist(), 0.0, self.values):
+            return denied("Arming denied: vehicle outside geofence")  # PX4's geofence arming check
         self.armed = True
         self._wants_air = self._task is not None  # a flight task flies whenever armed, as in start_task
         self._landed_time = None
@@ -303,12 +336,17 @@ class Autopilot:
         p = self.follower.pos
         self._target = (p[0], p[1], -alt)
         self._descending = False
-        self._say(f"Returning to launch at {alt:.1f} m")
+        dest = rtl_destination(p, self.rally, (0.0, 0.0, 0.0), int(self.values["RTL_TYPE"]))
+        self._rtl_dest = (dest[0], dest[1])
+        where = "launch" if self._rtl_dest == (0.0, 0.0) else f"rally point ({dest[0]:.1f}, {dest[1]:.1f})"
+        self._say(f"Returning to {where} at {alt:.1f} m")
         return OK
 
     def goto(self, north: float, east: float, down: float, yaw_rad: float | None) -> Outcome:
         if not self.armed or not self.in_air:
             return Outcome(Verdict.TEMPORARILY_REJECTED, "Reposition rejected: not flying")
+        if self.values["GF_ACTION"] >= 2 and self.geofence.breach((north, east, down), 0.0, self.values):
+            return denied("Reposition is outside geofence")  # PX4 navigator: checked unless GF_ACTION none/warn
         self.hold()
         self._target = (north, east, down)
         self._yaw_target = yaw_rad
@@ -346,6 +384,9 @@ class Autopilot:
             return denied("Mission start denied: no mission")
         if not self.armed:
             return denied("Mission start denied: disarmed")
+        violation = mission_violation(self.geofence, [(i.seq, i.target_ned) for i in self.mission], self.values)
+        if violation is not None:
+            return denied(f"Mission start denied: {violation}")  # PX4: the mission is infeasible
         if first is not None:
             out = self.set_current(first)
             if not out.ok:
@@ -462,6 +503,10 @@ class Autopilot:
         self.armed = False
         self.mode = Mode.HOLD
         self.crashed = None
+        self.terminated = False
+        self.failures.clear()
+        self.failsafe.reset()
+        self._user_mode, self._user_task, self._fs_mode = Mode.HOLD, None, Mode.HOLD
         self.battery = Battery(self.battery.params)
         self._build(hover_state())
         self.flight.t_s, self.flight.steps = t, steps
@@ -470,20 +515,24 @@ class Autopilot:
 
     # ----------------------------------------------------------------- stepping
     def _rotor_command(self, x: FloatArray, sp: ControlSetpoint) -> FloatArray:
-        if not self.armed:
+        if not self.armed or self.terminated:
             return self._stopped
-        if self.flight.on_ground and not self._wants_air:
-            return self._idle
-        return self.controller(x, sp)
+        w = self._idle if self.flight.on_ground and not self._wants_air else self.controller(x, sp)
+        mask = self.failures.motor_mask  # an injected motor failure: that rotor produces nothing
+        return w if mask is None else w * mask
 
     def _navigate(self, dt: float) -> None:
         task = self._task
         if task is not None:
             lost = task.input_lost(self)
-            if lost is None:
+            if lost is not None and not self.armed:  # disarmed, PX4 takes no failsafe action: the mode just ends
+                self._say(lost[1], "warning")
+                self.hold()
+            elif lost is not None:
+                self._failsafe_tick()  # the loss is a failsafe condition (autopilot.failsafe): act on it now
+            if self._task is task:  # alive, or the operator flies it on regardless
                 self._sp = task.update(self, dt)
                 return
-            self._fall_back(*lost)
         if self.mode is Mode.MISSION:
             self._mission_tick()
         elif self.mode is Mode.TAKEOFF and self._reached(self._target, 0.5, math.nan):
@@ -493,20 +542,70 @@ class Autopilot:
             self._rtl_tick()
         self._sp = self.follower.update(self._target, self._yaw_target, self._limits(), dt)
 
-    def _fall_back(self, mode: Mode, reason: str) -> None:
-        """A task's input is lost: switch to ``mode``, or Hold when that mode is not available (PX4's fallback)."""
-        self._say(reason, "warning")
-        for fallback in (mode, Mode.HOLD):
-            if self.set_mode(fallback).ok:
-                return
+    # ----------------------------------------------------------------- failsafes
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT arrived now (simulated time, as PX4 SITL in lockstep)."""
+        self.gcs_heartbeat_s = self.t_s
+
+    def _conditions(self) -> dict[str, str]:
+        """The failing failsafe conditions (autopilot.failsafe.POLICY) and their detail text."""
+        out: dict[str, str] = {}
+        v, f = self.values, self.failures
+        task = self._user_task
+        if task is not None and task.input_lost(self) is not None:
+            out["offboard_lost" if task.mode is Mode.OFFBOARD else "manual_control_lost"] = ""
+        if (self.gcs_heartbeat_s is not None and self.t_s - self.gcs_heartbeat_s > v["COM_DL_LOSS_T"]
+                and self._user_mode is not Mode.LAND):  # PX4 ignores the link while landing
+            out["gcs_connection_lost"] = ""
+        state = f.battery(self.battery).charge_state
+        if state is not ChargeState.OK:
+            out[f"battery_{state.value}"] = ""
+        breach = self.geofence.breach(self.x[:3].tolist(), 0.0, v) if self.armed else None
+        if breach is not None:
+            out["geofence_breached"] = breach
+            if self.fence_breach is None:
+                self.fence_breach_count += 1
+                self.fence_breach_s = self.t_s
+        self.fence_breach = breach
+        if f.off(Unit.GPS) and self._user_mode not in _NO_POSITION_MODES:
+            out["position_invalid"] = ""
+        if f.off(Unit.GYRO) or f.off(Unit.ACCEL):
+            out["attitude_invalid"] = ""
+        return out
+
+    def _failsafe_tick(self) -> None:
+        """Evaluate the conditions, let the failsafe arbitrate, apply its action (or resume the operator's mode)."""
+        self._fs_next_s = self.t_s + FAILSAFE_PERIOD_S
+        changed = self.mode is not self._fs_mode  # changed by the operator (or the navigator), not by us
+        if changed:
+            self._user_mode, self._user_task = self.mode, self._task
+        before = self.failsafe.action
+        sel = self.failsafe.update(self._conditions(), self.values, armed=self.armed, mode_changed=changed,
+                                   user_mode=self._user_mode)
+        for severity, text in sel.notices:
+            self._say(text, severity)
+        action = sel.action
+        if action is Action.TERMINATE:
+            self.terminated, self._wants_air = True, False
+            if self.armed and self.flight.on_ground:
+                self.disarm(force=True)
+        elif action is Action.DISARM and self.armed and self.flight.on_ground:
+            self.disarm(force=True)
+        elif action > Action.WARN and (action is not before or changed):
+            for mode in _ACTION_MODES[action]:
+                if self.mode is mode or self.set_mode(mode).ok:
+                    break
+        elif before > Action.WARN >= action and not changed and self.armed and self.mode is not self._user_mode:
+            self.set_mode(self._user_mode)  # the condition cleared: back to what the operator flew (PX4)
+        self._fs_mode = self.mode
 
     def _rtl_tick(self) -> None:
         if self._rtl_phase == 0 and self._reached(self._target, 0.5, math.nan):
             self._rtl_phase = 1
-            self._target = (0.0, 0.0, self._target[2])
+            self._target = (*self._rtl_dest, self._target[2])
         elif self._rtl_phase == 1 and self._reached(self._target, 0.5, math.nan):
             self._rtl_phase = 2
-            self._start_landing((0.0, 0.0))
+            self._start_landing(self._rtl_dest)
 
     def _update_landing(self) -> None:
         on_ground = self.flight.on_ground
@@ -559,3 +658,5 @@ class Autopilot:
             self._say(f"Vehicle crashed: {end.value} at t = {self.t_s:.2f} s", "critical")
             return
         self._update_landing()
+        if self.t_s >= self._fs_next_s:
+            self._failsafe_tick()

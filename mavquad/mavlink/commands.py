@@ -27,6 +27,7 @@ from mavquad.mavlink.command_args import (
     number,
     optional,
 )
+from mavquad.mavlink.failure_injection import inject_failure
 from mavquad.mavlink.identity import MODE_OF_PX4
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.orbit import do_orbit
@@ -193,6 +194,7 @@ HANDLERS: dict[int, Handler] = {
     m.MAV_CMD_PREFLIGHT_STORAGE: storage,
     m.MAV_CMD_PREFLIGHT_CALIBRATION: preflight_calibration,
     m.MAV_CMD_DO_ORBIT: do_orbit,
+    m.MAV_CMD_INJECT_FAILURE: inject_failure,
 }
 
 

@@ -9,6 +9,7 @@ DO_SET_MODE to them is DENIED.
 
 from __future__ import annotations
 
+from mavquad.autopilot.failures import Unit
 from mavquad.autopilot.modes import Mode
 from mavquad.autopilot.vehicle import Autopilot
 from mavquad.mavlink.link import mavlink2 as m
@@ -49,9 +50,19 @@ def system_status(ap: Autopilot) -> int:
     return m.MAV_STATE_ACTIVE if ap.armed else m.MAV_STATE_STANDBY
 
 
+_FAILABLE = ((Unit.GYRO, m.MAV_SYS_STATUS_SENSOR_3D_GYRO), (Unit.ACCEL, m.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+             (Unit.GPS, m.MAV_SYS_STATUS_SENSOR_GPS))
+
+
 def sensor_health(ap: Autopilot) -> int:
-    """Everything healthy, except the pre-arm check after a crash or with an empty battery, and the battery
-    while it has a fault (collapsing or deeply discharged: PX4's battery health)."""
-    unhealthy = ap.crashed is not None or ap.battery.remaining <= 0.05
-    health = SENSORS if ap.battery.healthy else SENSORS & ~m.MAV_SYS_STATUS_SENSOR_BATTERY
+    """Everything healthy, except the pre-arm check after a crash, a flight termination or with an empty
+    battery, the battery while it has a fault (collapsing, deeply discharged or an injected failure: PX4's
+    battery health), and each sensor with an injected failure (its bit and the pre-arm check)."""
+    failed = 0
+    for unit, bit in _FAILABLE:
+        if ap.failures.off(unit):
+            failed |= bit
+    reading = ap.failures.battery(ap.battery)
+    unhealthy = ap.crashed is not None or ap.terminated or reading.remaining <= 0.05 or failed != 0
+    health = (SENSORS if reading.healthy else SENSORS & ~m.MAV_SYS_STATUS_SENSOR_BATTERY) & ~failed
     return health & ~m.MAV_SYS_STATUS_PREARM_CHECK if unhealthy else health

@@ -87,7 +87,8 @@ class VehicleServer:
         self.text_listeners: list[Callable[[str, str], None]] = []  # (text, severity) of every STATUSTEXT
         self.services: list[Service] = [factory(self) for factory in SERVICES]
         self.handlers: dict[str, Handler] = {
-            "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "PING": self._on_ping}
+            "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "PING": self._on_ping,
+            "HEARTBEAT": self._on_heartbeat}
         for service in self.services:
             self.handlers.update(service.handlers)
         self._sim_hooks = [s.on_sim_tick for s in self.services if isinstance(s, SimRecorder)]
@@ -99,6 +100,10 @@ class VehicleServer:
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: m.MAVLink_message, to: Address | None = None) -> None:
+        """Send ``msg``; with an injected link failure only command ACKs go out (so that OK can restore it)."""
+        if self.ap.failures.link_off and msg.get_msgId() != m.MAVLINK_MSG_ID_COMMAND_ACK:
+            self.link.stats["tx_link_failure"] += 1
+            return
         self.link.send(msg, to, self.clock.unix_s())
 
     def send_message(self, msg_id: int) -> bool:
@@ -172,6 +177,11 @@ class VehicleServer:
         if reason:
             self.statustext(reason, "warning" if result != m.MAV_RESULT_ACCEPTED else "info")
         self._after_change()
+
+    def _on_heartbeat(self, msg: m.MAVLink_message, addr: Address) -> None:
+        """A ground station's heartbeat keeps the data link alive (NAV_DLL_ACT; PX4 counts MAV_TYPE_GCS only)."""
+        if msg.type == m.MAV_TYPE_GCS:
+            self.ap.gcs_heartbeat()
 
     def _on_ping(self, msg: m.MAVLink_message, addr: Address) -> None:
         if msg.target_system == 0:

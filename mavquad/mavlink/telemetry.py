@@ -14,7 +14,8 @@ from typing import TypeAlias
 
 import numpy as np
 
-from mavquad.autopilot.battery import Battery, ChargeState
+from mavquad.autopilot.battery import ChargeState
+from mavquad.autopilot.failures import BatteryReading, Unit
 from mavquad.autopilot.modes import Landed, Mode
 from mavquad.autopilot.vehicle import Autopilot
 from mavquad.mavlink import identity, offboard, sensor_telemetry
@@ -48,10 +49,10 @@ def heartbeat(enc: m.MAVLink, ap: Autopilot) -> Msg:
 
 def sys_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
     """Load, sensors and the battery as BATTERY_STATUS reports it (total voltage, current, remaining)."""
-    b = ap.battery
+    b, r = ap.battery, ap.failures.battery(ap.battery)
     return enc.sys_status_encode(identity.SENSORS, identity.SENSORS, identity.sensor_health(ap), 100,
-                                 min(UINT16_MAX - 1, round(b.voltage_v * 1000)), _centiamps(b),
-                                 round(b.remaining * 100), 0, 0, 0, 0, 0, 0)
+                                 min(UINT16_MAX - 1, round(r.voltage_v * 1000)), _centiamps(b.current_a),
+                                 round(r.remaining * 100), 0, 0, 0, 0, 0, 0)
 
 
 def attitude(enc: m.MAVLink, ap: Autopilot) -> Msg:
@@ -77,6 +78,10 @@ def global_position_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
 
 
 def gps_raw_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    """The fix; with an injected GPS failure no fix, no satellites, unknown accuracy."""
+    if ap.failures.off(Unit.GPS):
+        return enc.gps_raw_int_encode(time_usec(ap.t_s), m.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, UINT16_MAX, UINT16_MAX,
+                                      0, UINT16_MAX, 0)
     x = ap.x
     lat, lon, alt, _ = _global(ap)
     ground = math.hypot(x[6], x[7])
@@ -99,33 +104,44 @@ _CHARGE_STATE = {ChargeState.OK: m.MAV_BATTERY_CHARGE_STATE_OK, ChargeState.LOW:
                  ChargeState.EMERGENCY: m.MAV_BATTERY_CHARGE_STATE_EMERGENCY}
 
 
-def _centiamps(b: Battery) -> int:
+def _centiamps(current_a: float) -> int:
     """Current in cA, held within int16 (a collapsing pack can exceed 327 A)."""
-    return min(INT16_MAX, round(b.current_a * 100))
+    return min(INT16_MAX, round(current_a * 100))
 
 
-def _cell_voltages_mv(b: Battery) -> tuple[list[int], list[int]]:
+def _cell_voltages_mv(r: BatteryReading, n: int) -> tuple[list[int], list[int]]:
     """``voltages`` and ``voltages_ext`` (mV): each cell (all equal, as PX4 fills them) up to 14 cells,
     else the total in cell 0 and its excess over UINT16_MAX - 1 in cell 1 (the MAVLink rule)."""
-    n = b.params.cells
     if n > 14:
-        total = round(b.voltage_v * 1000)
+        total = round(r.voltage_v * 1000)
         first = min(total, UINT16_MAX - 1)
         return [first, total - first if total > first else UINT16_MAX] + [UINT16_MAX] * 8, [0] * 4
-    cell = max(1, min(UINT16_MAX - 1, round(b.cell_voltage_v * 1000)))  # 0 is "not supported" in voltages_ext
+    cell = max(1, min(UINT16_MAX - 1, round(r.voltage_v / n * 1000)))  # 0 is "not supported" in voltages_ext
     return [cell] * min(n, 10) + [UINT16_MAX] * (10 - min(n, 10)), [cell] * max(0, n - 10) + [0] * (14 - max(n, 10))
 
 
 def battery_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
     """The pack (autopilot/battery.py): cells, current, consumed mAh and hJ, remaining, time left, charge state."""
-    b = ap.battery
-    voltages, ext = _cell_voltages_mv(b)
+    b, r = ap.battery, ap.failures.battery(ap.battery)
+    voltages, ext = _cell_voltages_mv(r, b.params.cells)
     faults = ((m.MAV_BATTERY_FAULT_OVER_CURRENT if b.collapsing else 0)
-              | (m.MAV_BATTERY_FAULT_DEEP_DISCHARGE if b.deep_discharge else 0))
+              | (m.MAV_BATTERY_FAULT_DEEP_DISCHARGE if b.deep_discharge or r.remaining <= 0 else 0)
+              | (m.MAV_BATTERY_FAULT_INCOMPATIBLE_VOLTAGE if r.voltage_v != b.voltage_v else 0))
+    time_left = b.time_remaining_s * (r.remaining / b.remaining if b.remaining > 0 else 0.0)
     return enc.battery_status_encode(0, m.MAV_BATTERY_FUNCTION_ALL, m.MAV_BATTERY_TYPE_LIPO, INT16_MAX, voltages,
-                                     _centiamps(b), round(b.consumed_mah), round(b.energy_j / 100),
-                                     round(b.remaining * 100), min(2**31 - 1, round(b.time_remaining_s)),
-                                     _CHARGE_STATE[b.charge_state], ext, m.MAV_BATTERY_MODE_UNKNOWN, faults)
+                                     _centiamps(b.current_a), round(b.consumed_mah), round(b.energy_j / 100),
+                                     round(r.remaining * 100), min(2**31 - 1, round(time_left)),
+                                     _CHARGE_STATE[r.charge_state], ext, m.MAV_BATTERY_MODE_UNKNOWN, faults)
+
+
+def fence_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
+    """Breached now or not, how often, of what kind, when (time_boot_ms of the last breach)."""
+    breach = ap.fence_breach
+    kind = (m.FENCE_BREACH_NONE if breach is None
+            else m.FENCE_BREACH_MAXALT if "altitude" in breach else m.FENCE_BREACH_BOUNDARY)
+    mitigate = m.FENCE_MITIGATE_UNKNOWN if ap.values["GF_ACTION"] >= 2 else m.FENCE_MITIGATE_NONE  # no VEL_LIMIT
+    return enc.fence_status_encode(0 if breach is None else 1, min(UINT16_MAX, ap.fence_breach_count), kind,
+                                   time_boot_ms(ap.fence_breach_s) if ap.fence_breach_count else 0, mitigate)
 
 
 def home_position(enc: m.MAVLink, ap: Autopilot) -> Msg:
@@ -166,6 +182,7 @@ BUILDERS: dict[int, Builder] = {
     m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
     m.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     m.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+    m.MAVLINK_MSG_ID_FENCE_STATUS: fence_status,
     m.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
     m.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     m.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
@@ -184,6 +201,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
     m.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
     m.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    m.MAVLINK_MSG_ID_FENCE_STATUS: 1.0,
     m.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     **sensor_telemetry.DEFAULT_RATES_HZ,
