@@ -13,6 +13,7 @@ from pathlib import Path
 from mavquad import demo, stability_cli, vehicle_cli
 from mavquad.params import ParamsError
 from mavquad.sweep import cli as sweep_cli
+from mavquad.view import cli as view_cli
 
 __all__ = ["main"]
 
@@ -74,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_parser(sub)
     sweep_cli.add_parser(sub)
     stability_cli.add_parser(sub)
+    view_cli.add_parser(sub)
     return parser
 
 

@@ -42,6 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--speedup", type=float, default=1.0, help="simulated time per wall time (default 1)")
     p.add_argument("--mission", type=Path, help="fly this .plan/WPL file (relocated to home) instead")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--view", action="store_true", help="watch the flight in the browser (the vehicle's own view)")
+    p.add_argument("--view-port", type=int, default=0, help="the view's web port (default: a free one)")
     p.set_defaults(func=run_demo)
 
 
@@ -56,7 +58,8 @@ def run_demo(args: argparse.Namespace) -> int:
     port = free_udp_port()
     vehicle = subprocess.Popen(
         [sys.executable, "-m", "mavquad", "sim", "--port", "0", "--out", f"127.0.0.1:{port}", "--model", args.model,
-         "--params", str(args.params), "--speedup", str(args.speedup), "--tlog", str(out / "flight.tlog")],
+         "--params", str(args.params), "--speedup", str(args.speedup), "--tlog", str(out / "flight.tlog"),
+         *(["--view", "--view-port", str(args.view_port)] if args.view else [])],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert vehicle.stdout is not None
@@ -64,6 +67,8 @@ def run_demo(args: argparse.Namespace) -> int:
         if not started.startswith("mavquad sim: sysid"):
             print(f"mavquad demo: the vehicle did not start: {started.strip() or 'no output'}", file=sys.stderr)
             return 2
+        if args.view:  # "mavquad sim: view on URL" follows the start line
+            print(f"mavquad demo: {vehicle.stdout.readline().strip().removeprefix('mavquad sim: ')}", flush=True)
         # keep the vehicle's pipe drained (its warnings would otherwise fill it and block it)
         threading.Thread(target=vehicle.stdout.read, daemon=True).start()
         fly = [sys.executable, str(scripts / "fly_mission.py"), "--url", f"udpin://127.0.0.1:{port}",

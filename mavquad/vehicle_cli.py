@@ -10,6 +10,7 @@ import math
 import signal
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from mavquad.autopilot.tunables import TunableError
@@ -17,6 +18,7 @@ from mavquad.autopilot.vehicle import Autopilot
 from mavquad.clock import PacedClock
 from mavquad.geo import GeoOrigin
 from mavquad.params import ParamsError, load_controller, load_vehicle
+from mavquad.view import cli as view_cli
 
 __all__ = ["add_parser", "run_vehicle"]
 
@@ -75,6 +77,19 @@ def _log_dir(args: argparse.Namespace) -> Path | None:
     return path
 
 
+def _start_view(server: object, args: argparse.Namespace) -> Callable[[], None]:
+    """The browser view fed by this process's simulation (a thread of its own); returns its stop."""
+    from mavquad.view.sim_feed import SimSource
+
+    source = SimSource(server, args.speedup)  # type: ignore[arg-type]
+    web = view_cli.start_view(source, args.view_bind, args.view_port, args.open, "mavquad sim")
+
+    def stop() -> None:
+        source.close()
+        web.stop_thread()  # type: ignore[attr-defined]
+    return stop
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("sim", help="run a simulated MAVLink 2 quadrotor on UDP")
     p.add_argument("--model", choices=("simple", "full"), default="full", help="Model 1 (simple) or Model 2 (full)")
@@ -102,6 +117,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     logs.add_argument("--log-dir", type=Path, metavar="DIR",
                       help="flight logs (ULog, one per flight) go here (default: a new mavquad-log-* temp folder)")
     logs.add_argument("--no-log", action="store_true", help="write no flight logs")
+    p.add_argument("--view", action="store_true", help="serve the browser view of this vehicle (docs/view.md)")
+    view_cli.add_view_flags(p, prefix="view-")
     p.set_defaults(func=run_vehicle)
 
 
@@ -149,8 +166,17 @@ def run_vehicle(args: argparse.Namespace) -> int:
           f"udp {args.bind}:{link.port} -> {', '.join(f'{h}:{p}' for h, p in outs)}; "
           f"logs {log_dir if log_dir is not None else 'off'}", flush=True)
     try:
+        view = _start_view(server, args) if args.view else None
+    except OSError as exc:
+        print(f"mavquad sim: cannot serve the view on {args.view_bind}:{args.view_port}: {exc.strerror or exc}",
+              file=sys.stderr)
+        link.close()
+        return 2
+    try:
         server.serve(lambda: stop["now"], args.duration or math.inf)
     finally:
+        if view is not None:
+            view()
         if args.save_params is not None:
             write_param_file(args.save_params, ap.values)
         link.close()

@@ -19,7 +19,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (  # lowest first; a module may import its
      "mavquad.stability", "mavquad.stability_map", "mavquad.sweep"),
     ("mavquad.autopilot", "mavquad.sensors", "mavquad.param_file"),
     ("mavquad.mavlink",),
-    ("mavquad.vehicle_cli", "mavquad.demo", "mavquad.stability_cli", "mavquad.cli", "mavquad.__main__"),
+    ("mavquad.view", "mavquad.vehicle_cli", "mavquad.demo", "mavquad.stability_cli", "mavquad.cli",
+     "mavquad.__main__"),
 )
 
 
