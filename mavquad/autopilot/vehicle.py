@@ -40,7 +40,7 @@ LANDED_CONFIRM_S = 0.3  # on the ground this long while descending = landed
 IDLE_FRACTION = 0.3  # armed on the ground: rotors at this fraction of the hover speed
 BELOW_GROUND_M = 1.0  # landing setpoint goes this far below the ground so that contact is firm
 BATTERY_PERIOD_S = 0.02  # the battery is drained with the rotor power sampled this often (simulated s)
-FAILSAFE_PERIOD_S = 0.05  # the failsafe conditions are evaluated this often (simulated s), and at once on input loss
+FAILSAFE_PERIOD_S = 0.1  # failsafe conditions evaluated this often (simulated s), and at once on input loss
 _NO_POSITION_MODES = (Mode.ALTCTL, Mode.STABILIZED)  # the modes that fly without a position estimate
 _ACTION_MODES = {  # a failsafe action -> the modes tried in turn (PX4's fallthrough in getSelectedAction)
     Action.FALLBACK_POSCTL: (Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED, Mode.HOLD, Mode.RTL, Mode.LAND),

@@ -272,6 +272,6 @@ BUILDERS: dict[int, Callable[[m.MAVLink, Autopilot], Msg]] = {
 }
 # Hz on simulation time: PX4 streams both at 1.5 / 2 (GCS link) and 10 (onboard link)
 DEFAULT_RATES_HZ: dict[int, float] = {
-    m.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 2.0,
-    m.MAVLINK_MSG_ID_ATTITUDE_TARGET: 2.0,
+    m.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 1.0,
+    m.MAVLINK_MSG_ID_ATTITUDE_TARGET: 1.0,
 }
