@@ -78,18 +78,23 @@ class MavLink:
         if self.signing_key is not None:
             self.signing.enable(self.signing_key)
         self._learned: dict[Address, float] = {}
+        self._peers: list[Address] | None = None
         self._tlog: BinaryIO | None = self.tlog.open("ab") if self.tlog is not None else None
 
     # ------------------------------------------------------------------ peers
     @property
     def peers(self) -> list[Address]:
-        return list(dict.fromkeys([*self.outs, *self._learned]))
+        """The ``--out`` addresses and every learned one, each once (rebuilt only when a peer comes or goes)."""
+        if self._peers is None:
+            self._peers = list(dict.fromkeys([*self.outs, *self._learned]))
+        return self._peers
 
     def prune(self, wall_s: float) -> None:
         """Forget learned peers that have been silent too long."""
         for addr, last in list(self._learned.items()):
             if wall_s - last > PEER_TIMEOUT_S and addr not in self.outs:
                 del self._learned[addr]
+                self._peers = None
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: mavlink2.MAVLink_message, to: Address | None = None, wall_unix_s: float = 0.0) -> None:
@@ -138,6 +143,8 @@ class MavLink:
                 continue
             for msg in msgs:
                 if self._accept(msg):
+                    if addr not in self._learned:
+                        self._peers = None
                     self._learned[addr] = wall_s
                     self._log(bytes(msg.get_msgbuf()), wall_unix_s)
                     out.append(Inbound(msg, addr))

@@ -203,10 +203,11 @@ class VehicleServer:
 
     def _after_change(self) -> None:
         """Events out; an extra HEARTBEAT when arming or mode changed (MAVSDK reads both from it)."""
-        self._flush_events()
-        state = (self.ap.armed, self.ap.mode)
-        if state != self._state:
-            self._state = state
+        ap = self.ap
+        if ap.events or ap.mission_events:
+            self._flush_events()
+        if ap.armed is not self._state[0] or ap.mode is not self._state[1]:
+            self._state = (ap.armed, ap.mode)
             self.heartbeat()
 
     def _stream(self, wall_s: float) -> None:
