@@ -19,18 +19,9 @@ from mavsdk.plugins.telemetry import FixType, FlightMode
 from pymavlink.dialects.v20 import common as m
 
 from .harness import InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(60)
-
-
-async def _until(agen, cond, timeout_s: float):
-    async def run():
-        async for value in agen:
-            if cond(value):
-                return value
-        return None
-
-    return await asyncio.wait_for(run(), timeout_s)
 
 
 def test_mavsdk_failure_inject_gps_off_descends_and_motor_off_crashes(tmp_path):

@@ -27,6 +27,7 @@ from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.params import encode
 
 from .harness import ROOT, InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -341,16 +342,6 @@ def test_mavsdk_lists_and_downloads_the_exact_file(tmp_path: Path):
             assert target.read_bytes() == disk.read_bytes()
 
         asyncio.run(_session(port, body))
-
-
-async def _until(agen, cond, timeout_s: float):
-    async def run():
-        async for value in agen:
-            if cond(value):
-                return value
-        return None
-
-    return await asyncio.wait_for(run(), timeout_s)
 
 
 async def _retry(call, timeout_s: float):

@@ -28,6 +28,7 @@ from mavquad.mavlink.identity import PX4_MODE, custom_mode
 from mavquad.mavlink.link import mavlink2 as m
 
 from .harness import InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -285,14 +286,6 @@ def test_unused_axis_reads_centred(pilot):
 
 
 # ------------------------------------------------------------------------------------------ MAVSDK
-async def _until(agen, cond, timeout_s: float):
-    async def run():
-        async for value in agen:
-            if cond(value):
-                return value
-        return None
-
-    return await asyncio.wait_for(run(), timeout_s)
 
 
 def test_mavsdk_manual_control_position_and_altitude():

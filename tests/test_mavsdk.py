@@ -21,19 +21,11 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 from mavquad.autopilot.tunables import TUNABLES
 
 from .harness import free_udp_port, vehicle_process
+from .mavsdk_client import session as _session
+from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(120)
 HOME_LAT, HOME_LON = 47.397742, 8.545594
-
-
-async def _until(agen, cond, timeout_s: float):
-    async def run():
-        async for value in agen:
-            if cond(value):
-                return value
-        return None
-
-    return await asyncio.wait_for(run(), timeout_s)
 
 
 def _offset(n_m: float, e_m: float) -> tuple[float, float]:
@@ -47,15 +39,6 @@ def _waypoint(n: float, e: float, alt: float, yaw: float, speed: float = math.na
     item.latitude_deg, item.longitude_deg, item.relative_altitude_m = lat, lon, alt
     item.is_fly_through, item.yaw_deg, item.speed_m_s, item.acceptance_radius_m = False, yaw, speed, 1.0
     return item
-
-
-async def _session(port: int, body) -> None:
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as mavsdk:
-        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        drone = await mavsdk.first_autopilot(timeout_s=10)
-        assert drone is not None, "MAVSDK found no autopilot"
-        await body(drone)
 
 
 def test_connect_health_telemetry_info_params():

@@ -43,6 +43,7 @@ from mavquad.mavlink.offboard import AX, AY, AZ, FORCE, VX, VY, VZ, YAW, YAW_RAT
 from mavquad.mavlink.units import quaternion
 
 from .harness import InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -493,14 +494,6 @@ def test_any_mode_change_leaves_offboard(companion):
 
 
 # ------------------------------------------------------------------------------------------ MAVSDK
-async def _until(agen, cond, timeout_s: float):
-    async def run():
-        async for value in agen:
-            if cond(value):
-                return value
-        return None
-
-    return await asyncio.wait_for(run(), timeout_s)
 
 
 @pytest.fixture(scope="module")

@@ -29,6 +29,7 @@ from mavquad.geo import GeoOrigin
 from mavquad.mavlink.link import mavlink2 as m
 
 from .harness import InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -368,14 +369,6 @@ def test_follow_me_holds_without_target_follows_and_holds_when_the_target_is_los
 
 
 # ----------------------------------------------------------------------------- MAVSDK
-async def _until(agen, cond, timeout_s: float):
-    async def run():
-        async for value in agen:
-            if cond(value):
-                return value
-        return None
-
-    return await asyncio.wait_for(run(), timeout_s)
 
 
 async def _take(agen, n: int, timeout_s: float) -> list:

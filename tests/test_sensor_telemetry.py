@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 import pytest
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -28,6 +27,7 @@ from mavquad.params import load_controller, load_vehicle
 from mavquad.state import hover_state
 
 from .harness import InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .mavsdk_client import session as _session
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -343,15 +343,6 @@ async def _until(agen, cond, timeout_s: float = 3.0):
 
 async def _first(agen, timeout_s: float = 3.0):
     return await _until(agen, lambda _: True, timeout_s)
-
-
-async def _session(port: int, body) -> None:
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as mavsdk:
-        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        drone = await mavsdk.first_autopilot(timeout_s=10)
-        assert drone is not None, "MAVSDK found no autopilot"
-        await body(drone)
 
 
 SPEEDUP = 2.0
