@@ -8,15 +8,12 @@ vehicle was heard from, so several vehicles on one ``udpin`` port are each asked
 from __future__ import annotations
 
 import os
-import threading
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-from mavquad.view.fleet import Fleet
-from mavquad.view.mavlink_apply import MavlinkApplier
 from mavquad.view.mission_sync import Request
+from mavquad.view.source import LiveSource
 
 __all__ = ["MavlinkSource"]
 
@@ -25,7 +22,7 @@ POLL_S = 0.05
 MISSION_ACCEPTED = int(mavutil.mavlink.MAV_MISSION_ACCEPTED)
 
 
-class MavlinkSource:
+class MavlinkSource(LiveSource):
     """Any MAVLink vehicle(s) at a pymavlink address (see :func:`mavquad.view.address.to_pymavlink`)."""
 
     kind = "mavlink"
@@ -34,29 +31,14 @@ class MavlinkSource:
         self.address = address
         self.conn = mavutil.mavlink_connection(address, source_system=SOURCE_SYSTEM,
                                                source_component=SOURCE_COMPONENT, dialect="common")
-        self.fleet = Fleet()
-        self.lock = threading.Lock()
-        self.applier = MavlinkApplier(self.fleet)
         self._peers: dict[int, object] = {}  # sysid -> the address it was last heard from (UDP)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mavquad-view-mavlink", daemon=True)
-
-    def now(self) -> float:
-        return time.monotonic()
+        super().__init__("mavquad-view-mavlink")
 
     def status(self) -> dict[str, object]:
         return {"source": "mavlink", "address": self.address}
 
-    def control(self, _cmd: dict[str, object]) -> None:
-        """A live source takes no playback commands."""
-
-    def start(self) -> None:
-        self._thread.start()
-
     def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5)
+        super().close()
         self.conn.close()
 
     def _run(self) -> None:

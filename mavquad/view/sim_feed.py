@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import threading
-import time
 from collections import deque
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -22,8 +20,8 @@ from pymavlink import mavutil
 from mavquad.autopilot.mission import MissionItem
 from mavquad.mavlink import telemetry
 from mavquad.mavlink.server import VehicleServer
-from mavquad.view.fleet import Fleet, Item
-from mavquad.view.mavlink_apply import MavlinkApplier
+from mavquad.view.fleet import Item
+from mavquad.view.source import LiveSource
 
 __all__ = ["SimSource"]
 
@@ -44,7 +42,7 @@ def _item(it: MissionItem) -> Item:
     return Item(it.seq, command, FRAME_LOCAL_NED, (it.hold_s, it.acceptance_radius_m, 0.0, it.yaw_rad), n, e, d)
 
 
-class SimSource:
+class SimSource(LiveSource):
     """The vehicle of ``server`` as a view source; ``start`` begins sampling, ``close`` ends it."""
 
     kind = "sim"
@@ -52,32 +50,14 @@ class SimSource:
     def __init__(self, server: VehicleServer, speedup: float) -> None:
         self.server = server
         self.speedup = speedup
-        self.fleet = Fleet()
-        self.lock = threading.Lock()
-        self.applier = MavlinkApplier(self.fleet)
+        super().__init__("mavquad-view-sim")
         self.encoder = m.MAVLink(None, srcSystem=server.link.sysid, srcComponent=server.link.compid)
         self._texts: deque[tuple[str, str]] = deque(maxlen=64)
         server.text_listeners.append(lambda text, severity: self._texts.append((text, severity)))
         self._mission: list[MissionItem] | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mavquad-view-sim", daemon=True)
-
-    def now(self) -> float:
-        return time.monotonic()
 
     def status(self) -> dict[str, object]:
         return {"source": "sim", "speedup": self.speedup}
-
-    def control(self, _cmd: dict[str, object]) -> None:
-        """The simulation takes no playback commands."""
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5)
 
     def _run(self) -> None:
         while not self._stop.wait(1.0 / SAMPLE_HZ):
