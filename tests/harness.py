@@ -9,6 +9,7 @@ import contextlib
 import os
 import re
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -19,9 +20,12 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
+from mavquad.autopilot.modes import Mode
 from mavquad.autopilot.vehicle import Autopilot
 from mavquad.clock import Clock, PacedClock
+from mavquad.mavlink.identity import PX4_MODE
 from mavquad.mavlink.link import MavLink
+from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.server import VehicleServer
 from mavquad.params import load_controller, load_vehicle
 
@@ -125,3 +129,39 @@ def command(conn: mavutil.mavfile, cmd: int, *params: float, timeout_s: float = 
     conn.mav.command_long_send(1, 1, cmd, 0, *p)
     ack = wait_for(conn, "COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
     return int(ack.result)  # type: ignore[attr-defined]
+
+
+class LockstepGcs:
+    """What a lockstep test client shares: mode and parameter changes, and what the vehicle last reported.
+
+    A subclass sets ``conn`` (a pymavlink connection to the vehicle) and ``latest`` (the last message of
+    each type) and defines ``drain()`` (read what has arrived into ``latest``)."""
+
+    conn: mavutil.mavfile
+    latest: dict[str, object]
+
+    def drain(self) -> None:
+        raise NotImplementedError
+
+    def set_mode(self, mode: Mode) -> int:
+        main, sub = PX4_MODE[mode]
+        result = command(self.conn, m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        self.drain()
+        return result
+
+    def set_param(self, name: str, value: float, is_int: bool = False) -> None:
+        wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if is_int else value
+        ptype = m.MAV_PARAM_TYPE_INT32 if is_int else m.MAV_PARAM_TYPE_REAL32
+        self.conn.mav.param_set_send(1, 1, name.encode(), wire, ptype)
+        wait_for(self.conn, "PARAM_VALUE", 3, lambda p: p.param_id == name)
+
+    # what the vehicle reported
+    def mode(self) -> int:
+        return self.latest["HEARTBEAT"].custom_mode  # type: ignore[attr-defined]
+
+    def armed(self) -> bool:
+        return bool(self.latest["HEARTBEAT"].base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)  # type: ignore[attr-defined]
+
+    def ned(self) -> tuple[float, float, float, float, float, float]:
+        p = self.latest["LOCAL_POSITION_NED"]
+        return p.x, p.y, p.z, p.vx, p.vy, p.vz  # type: ignore[attr-defined]

@@ -20,13 +20,13 @@ from pathlib import Path
 
 import pytest
 from MAVProxy.modules.lib import param_ftp
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.ftp import FtpAsync
 from mavsdk.plugins.ftp import FilesystemEntry, FtpError, FtpResult
 
 from mavquad.autopilot.tunables import TUNABLES
 
 from .harness import InProcessVehicle, connect, gcs, wait_for
+from .mavsdk_client import session as _mavsdk
 from .test_mavproxy import Console
 
 pytestmark = pytest.mark.timeout(120)
@@ -337,15 +337,6 @@ def test_truncated_and_random_payloads_never_stop_the_vehicle(ftp: RawFtp, vehic
 
 
 # ---------------------------------------------------------------------------- MAVSDK
-async def _mavsdk(port: int, body) -> None:
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as mavsdk:
-        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        drone = await mavsdk.first_autopilot(timeout_s=10)
-        assert drone is not None, "MAVSDK found no autopilot"
-        await body(drone)
-
-
 def test_mavsdk_ftp_lists_downloads_compares_and_is_refused_writes(logs: Path, tmp_path: Path):
     v = InProcessVehicle()
     v.server.log_dir = logs

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import struct
 import time
 
 import pytest
@@ -24,10 +23,10 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from mavquad.autopilot.modes import Mode
 from mavquad.clock import LockstepClock
-from mavquad.mavlink.identity import PX4_MODE, custom_mode
+from mavquad.mavlink.identity import custom_mode
 from mavquad.mavlink.link import mavlink2 as m
 
-from .harness import InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .harness import InProcessVehicle, LockstepGcs, command, connect, gcs, vehicle_process
 from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(120)
@@ -37,7 +36,7 @@ STEP_S = 0.05  # simulated seconds between two inputs: a 20 Hz joystick
 VEL_MANUAL, Z_UP, Z_DOWN, YAW_MAX_DEG, TILT_MAX_DEG = 10.0, 2.0, 1.0, 150.0, 35.0  # the defaults flown against
 
 
-class Pilot:
+class Pilot(LockstepGcs):
     """A ground station with a joystick on a lockstep vehicle; keeps the latest of each message it reads."""
 
     def __init__(self, v: InProcessVehicle, clock: LockstepClock) -> None:
@@ -74,29 +73,7 @@ class Pilot:
             if kind == "STATUSTEXT":
                 self.texts.append(msg.text)
 
-    def set_mode(self, mode: Mode) -> int:
-        main, sub = PX4_MODE[mode]
-        result = command(self.conn, m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
-        self.drain()
-        return result
-
-    def set_param(self, name: str, value: float, is_int: bool = False) -> None:
-        wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if is_int else value
-        ptype = m.MAV_PARAM_TYPE_INT32 if is_int else m.MAV_PARAM_TYPE_REAL32
-        self.conn.mav.param_set_send(1, 1, name.encode(), wire, ptype)
-        wait_for(self.conn, "PARAM_VALUE", 3, lambda p: p.param_id == name)
-
-    # what the vehicle reported
-    def mode(self) -> int:
-        return self.latest["HEARTBEAT"].custom_mode  # type: ignore[attr-defined]
-
-    def armed(self) -> bool:
-        return bool(self.latest["HEARTBEAT"].base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)  # type: ignore[attr-defined]
-
-    def ned(self) -> tuple[float, float, float, float, float, float]:
-        p = self.latest["LOCAL_POSITION_NED"]
-        return p.x, p.y, p.z, p.vx, p.vy, p.vz  # type: ignore[attr-defined]
-
+    # what the vehicle reported: harness.LockstepGcs
     def attitude_deg(self) -> tuple[float, float, float, float]:
         a = self.latest["ATTITUDE"]
         return (math.degrees(a.roll), math.degrees(a.pitch), math.degrees(a.yaw) % 360.0,  # type: ignore[attr-defined]

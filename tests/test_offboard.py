@@ -14,7 +14,6 @@ import asyncio
 import contextlib
 import math
 import random
-import struct
 import time
 from collections.abc import Callable
 
@@ -37,12 +36,12 @@ from mavsdk.plugins.telemetry import FlightMode
 
 from mavquad.autopilot.modes import Mode
 from mavquad.clock import LockstepClock
-from mavquad.mavlink.identity import PX4_MODE, custom_mode
+from mavquad.mavlink.identity import custom_mode
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.offboard import AX, AY, AZ, FORCE, VX, VY, VZ, YAW, YAW_RATE, OffboardService, X, Y, Z
 from mavquad.mavlink.units import quaternion
 
-from .harness import InProcessVehicle, command, connect, gcs, vehicle_process, wait_for
+from .harness import InProcessVehicle, LockstepGcs, command, connect, gcs, vehicle_process
 from .mavsdk_client import until as _until
 
 pytestmark = pytest.mark.timeout(120)
@@ -76,7 +75,7 @@ def attitude(roll_deg=0.0, pitch_deg=0.0, yaw_deg=0.0, thrust=0.5, q=None, mask=
     return lambda c: c.mav.set_attitude_target_send(0, *target, mask, q, *rates, thrust)
 
 
-class Companion:
+class Companion(LockstepGcs):
     """An offboard computer on a lockstep vehicle; keeps the latest of each message it reads."""
 
     def __init__(self, v: InProcessVehicle, clock: LockstepClock) -> None:
@@ -123,29 +122,7 @@ class Companion:
             elif kind == "LOCAL_POSITION_NED":
                 self.track.append((msg.time_boot_ms / 1000, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
 
-    def set_mode(self, mode: Mode) -> int:
-        main, sub = PX4_MODE[mode]
-        result = command(self.conn, m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
-        self.drain()
-        return result
-
-    def set_param(self, name: str, value: float, is_int: bool = False) -> None:
-        wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if is_int else value
-        ptype = m.MAV_PARAM_TYPE_INT32 if is_int else m.MAV_PARAM_TYPE_REAL32
-        self.conn.mav.param_set_send(1, 1, name.encode(), wire, ptype)
-        wait_for(self.conn, "PARAM_VALUE", 3, lambda p: p.param_id == name)
-
-    # what the vehicle reported
-    def mode(self) -> int:
-        return self.latest["HEARTBEAT"].custom_mode  # type: ignore[attr-defined]
-
-    def armed(self) -> bool:
-        return bool(self.latest["HEARTBEAT"].base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)  # type: ignore[attr-defined]
-
-    def ned(self) -> tuple[float, float, float, float, float, float]:
-        p = self.latest["LOCAL_POSITION_NED"]
-        return p.x, p.y, p.z, p.vx, p.vy, p.vz  # type: ignore[attr-defined]
-
+    # what the vehicle reported: harness.LockstepGcs
     def near(self, n: float, e: float, d: float, tol: float = 0.1) -> bool:
         x, y, z, *vel = self.ned()
         return math.dist((x, y, z), (n, e, d)) < tol and math.hypot(*vel) < 0.1

@@ -11,7 +11,6 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.calibration import CalibrationAsync
 from mavsdk.asyncio.plugins.shell import ShellAsync
@@ -23,6 +22,7 @@ from pymavlink import mavutil
 from mavquad.autopilot.tunables import TUNABLES
 
 from .harness import InProcessVehicle, command, connect, gcs, wait_for
+from .mavsdk_client import session as _mavsdk
 
 pytestmark = pytest.mark.timeout(120)
 m = mavutil.mavlink
@@ -44,15 +44,6 @@ def conn(vehicle: InProcessVehicle):
         yield c
     finally:
         c.close()
-
-
-async def _mavsdk(port: int, body) -> None:
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as mavsdk:
-        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        drone = await mavsdk.first_autopilot(timeout_s=10)
-        assert drone is not None, "MAVSDK found no autopilot"
-        await body(drone)
 
 
 # ---------------------------------------------------------------------------- shell: pymavlink
