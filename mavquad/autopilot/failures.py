@@ -66,6 +66,7 @@ class Failures:
     rotors: int = 4
     active: dict[tuple[Unit, int], Kind] = field(default_factory=dict)
     motor_mask: FloatArray | None = None  # 1 for a working rotor, 0 for a dead one; None: all work
+    link_off: bool = False  # the MAVLink link failed: kept with the mask, read for every message sent
 
     def inject(self, unit: Unit, kind: Kind, instance: int) -> str | None:
         """Apply one failure (OK restores the unit; a motor ``instance`` is 1..rotors); the reason when
@@ -77,14 +78,16 @@ class Failures:
                 del self.active[key]
         else:
             self.active[(unit, instance)] = kind
-        self._update_mask()
+        self._update_derived()
         return None
 
     def clear(self) -> None:
         self.active.clear()
-        self._update_mask()
+        self._update_derived()
 
-    def _update_mask(self) -> None:
+    def _update_derived(self) -> None:
+        """The link flag and the motor mask, recomputed when the failures change (not per tick or message)."""
+        self.link_off = self.off(Unit.LINK)
         dead = {i for (u, i), k in self.active.items() if u is Unit.MOTOR and k is Kind.OFF}
         if not dead:
             self.motor_mask = None
@@ -106,10 +109,6 @@ class Failures:
 
     def off(self, unit: Unit) -> bool:
         return self.kind(unit) is Kind.OFF
-
-    @property
-    def link_off(self) -> bool:
-        return self.off(Unit.LINK)
 
     def battery(self, b: Battery) -> BatteryReading:
         """The battery as its monitor reports it: the pack itself unless a battery failure is injected."""
