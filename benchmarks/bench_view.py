@@ -2,11 +2,19 @@
 
 Run by hand, never in CI (shared machines are noisy):
 
-    python benchmarks/bench_view.py [--seconds 10] [--cases 1x1,1x10,50x1]
+    python benchmarks/bench_view.py [--seconds 10] [--cases 1x1,1x10,50x1] [--source sims|count|synthetic]
 
-A case ``NxS`` is N ``mavquad sim`` processes at speedup S, all sending to the view's UDP port;
-the figure is the view process's CPU (user + system, from /proc) over the window, as a per cent
-of one core, and the frames the client received per second.
+A case ``NxS`` is N vehicles at speedup S, all sending to the view's one UDP port (one listener,
+per-system state), from ``--source``:
+
+- ``sims`` (default): N ``mavquad sim`` processes with system ids 1..N;
+- ``count``: one ``mavquad sim --count N --gcs-out 127.0.0.1:PORT`` (many vehicles in one process);
+- ``synthetic``: this process sends N vehicles' worth of mavquad's telemetry (the same message
+  types at the same rates, ~84 a second per vehicle at 1x, each vehicle on a circle), for fleets
+  too large to simulate beside the view on a small machine.
+
+The figure is the view process's CPU (user + system, from /proc) over the window, as a per cent
+of one core, the frames the client received per second and their mean size.
 """
 
 from __future__ import annotations
@@ -19,8 +27,11 @@ import re
 import socket
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import aiohttp
 
@@ -39,53 +50,136 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
-async def _read_frames(url: str, seconds: float) -> int:
-    frames = 0
-    async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws") as ws:
+async def _read_frames(url: str, seconds: float) -> tuple[int, int]:
+    """(frames, bytes) read from the view's WebSocket in ``seconds``."""
+    frames = size = 0
+    async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws", max_msg_size=0) as ws:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             with contextlib.suppress(asyncio.TimeoutError):
-                await ws.receive(timeout=1.0)
+                msg = await ws.receive(timeout=1.0)
                 frames += 1
-    return frames
+                size += len(msg.data)
+    return frames, size
 
 
-def case(n: int, speedup: float, seconds: float) -> tuple[float, float]:
-    """(view CPU %, frames per second) for ``n`` vehicles at ``speedup``."""
+# mavquad sim's telemetry at 1x (Hz); "other" stands for the ~13 Hz of types the view does not draw
+SYNTHETIC_HZ = {"ATTITUDE": 20, "ATTITUDE_QUATERNION": 10, "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 10,
+                "SYS_STATUS": 5, "GPS_RAW_INT": 5, "VFR_HUD": 4, "EXTENDED_SYS_STATE": 2, "other": 13,
+                "HEARTBEAT": 1, "MISSION_CURRENT": 1, "ACTUATOR_OUTPUT_STATUS": 1, "BATTERY_STATUS": 0.5,
+                "HOME_POSITION": 0.5}
+
+
+def _synthetic_table() -> dict[str, Callable[[Any, int, float], Any]]:
+    """Encoders of the synthetic streams: (pymavlink encoder, time ms, angle on the circle) -> message."""
+    import math
+
+    return {
+        "ATTITUDE": lambda e, ms, a: e.attitude_encode(ms, 0.05, 0.02, a, 0, 0, 0.2),
+        "ATTITUDE_QUATERNION": lambda e, ms, a: e.attitude_quaternion_encode(ms, 1, 0, 0, 0, 0, 0, 0),
+        "LOCAL_POSITION_NED": lambda e, ms, a: e.local_position_ned_encode(
+            ms, 5 * math.cos(a), 5 * math.sin(a), -3, -math.sin(a), math.cos(a), 0),
+        "GLOBAL_POSITION_INT": lambda e, ms, a: e.global_position_int_encode(ms, 473977420, 85455940, 491000,
+                                                                             3000, 0, 0, 0, 0),
+        "SYS_STATUS": lambda e, ms, a: e.sys_status_encode(0, 0, 0, 500, 16800, 1000, 90, 0, 0, 0, 0, 0, 0),
+        "GPS_RAW_INT": lambda e, ms, a: e.gps_raw_int_encode(ms * 1000, 3, 473977420, 85455940, 491000,
+                                                             80, 120, 100, 0, 12),
+        "VFR_HUD": lambda e, ms, a: e.vfr_hud_encode(1, 1, 90, 50, 491, 0),
+        "EXTENDED_SYS_STATE": lambda e, ms, a: e.extended_sys_state_encode(0, 2),
+        "other": lambda e, ms, a: e.highres_imu_encode(ms * 1000, 0, 0, -9.81, 0, 0, 0, 0, 0, 0, 1013, 0, 0, 20, 0),
+        "HEARTBEAT": lambda e, ms, a: e.heartbeat_encode(2, 12, 157, 0x04040000, 4),
+        "MISSION_CURRENT": lambda e, ms, a: e.mission_current_encode(0, 0, 1, 0),
+        "ACTUATOR_OUTPUT_STATUS": lambda e, ms, a: e.actuator_output_status_encode(ms * 1000, 4,
+                                                                                   [0.6] * 4 + [0.0] * 28),
+        "BATTERY_STATUS": lambda e, ms, a: e.battery_status_encode(0, 0, 0, 2500, [16800] + [65535] * 9, 500,
+                                                                   -1, -1, 90),
+        "HOME_POSITION": lambda e, ms, a: e.home_position_encode(473977420, 85455940, 488000, 0, 0, 0,
+                                                                 [1, 0, 0, 0], 0, 0, 0),
+    }
+
+
+def _synthetic(port: int, n: int, speedup: float, stop: threading.Event) -> None:
+    """N vehicles' telemetry from one socket until ``stop``: vehicle i circles 5 m around its home."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    encs = [m.MAVLink(None, srcSystem=i + 1, srcComponent=1) for i in range(n)]
+    table = _synthetic_table()
+    due = {(i, k): 0.0 for i in range(n) for k in SYNTHETIC_HZ}
+    t0 = time.monotonic()
+    while not stop.wait(0.005):
+        t = (time.monotonic() - t0) * speedup
+        for (i, kind), when in due.items():
+            if t < when:
+                continue
+            due[(i, kind)] = when + 1.0 / SYNTHETIC_HZ[kind]
+            e = encs[i]
+            msg = table[kind](e, int(t * 1000), 0.2 * t + i)
+            sock.sendto(msg.pack(e), ("127.0.0.1", port))
+    sock.close()
+
+
+def _sources(kind: str, n: int, speedup: float, port: int, stop: threading.Event) -> list[subprocess.Popen[bytes]]:
+    """Start ``n`` vehicles sending to ``port``; the processes to stop (none for ``synthetic``)."""
+    sim = [sys.executable, "-m", "mavquad", "sim", "--port", "0", "--no-log", "--speedup", str(speedup)]
+    if kind == "synthetic":
+        threading.Thread(target=_synthetic, args=(port, n, speedup, stop), daemon=True).start()
+        return []
+    if kind == "count":
+        return [subprocess.Popen([*sim, "--count", str(n), "--gcs-out", f"127.0.0.1:{port}"], cwd=ROOT,
+                                 stdout=subprocess.DEVNULL)]
+    return [subprocess.Popen([*sim, "--out", f"127.0.0.1:{port}", "--sysid", str(i + 1)], cwd=ROOT,
+                             stdout=subprocess.DEVNULL) for i in range(n)]
+
+
+def case(n: int, speedup: float, seconds: float, source: str) -> tuple[float, float, float, int]:
+    """(view CPU %, frames per second, mean frame kB, vehicles shown) for ``n`` vehicles at ``speedup``."""
     port = _port()
     view = subprocess.Popen([sys.executable, "-m", "mavquad", "view", "--mavlink", f"udpin:127.0.0.1:{port}"],
                             cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    stop = threading.Event()
     sims: list[subprocess.Popen[bytes]] = []
     try:
         assert view.stdout is not None
         url = re.search(r"open (\S+)", view.stdout.readline()).group(1)  # type: ignore[union-attr]
-        for i in range(n):
-            sims.append(subprocess.Popen([sys.executable, "-m", "mavquad", "sim", "--port", "0", "--no-log",
-                                          "--out", f"127.0.0.1:{port}", "--sysid", str(i + 1),
-                                          "--speedup", str(speedup)], cwd=ROOT, stdout=subprocess.DEVNULL))
-        time.sleep(3.0 + 0.1 * n)  # started, heard, missions fetched
+        sims = _sources(source, n, speedup, port, stop)
+        time.sleep(3.0 + (0.1 * n if source == "sims" else 12.0))  # started, heard, mission downloads over
         c0, t0 = _cpu_s(view.pid), time.monotonic()
-        frames = asyncio.run(_read_frames(url, seconds))
+        frames, size = asyncio.run(_read_frames(url, seconds))
         c1, t1 = _cpu_s(view.pid), time.monotonic()
-        return 100.0 * (c1 - c0) / (t1 - t0), frames / (t1 - t0)
+        shown = asyncio.run(_count_vehicles(url))
+        return 100.0 * (c1 - c0) / (t1 - t0), frames / (t1 - t0), size / max(1, frames) / 1000, shown
     finally:
+        stop.set()
         for p in [*sims, view]:
             p.terminate()
         for p in [*sims, view]:
             p.wait(timeout=20)
 
 
+async def _count_vehicles(url: str) -> int:
+    import json
+
+    async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws", max_msg_size=0) as ws:
+        return len(json.loads((await ws.receive(timeout=5.0)).data)["vehicles"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--cases", default="1x1,1x10", help="comma-separated NxS (vehicles x speedup)")
+    ap.add_argument("--source", choices=("sims", "count", "synthetic"), default="sims",
+                    help="N mavquad sim processes, one sim --count N, or synthetic telemetry (see above)")
     args = ap.parse_args()
-    print("| vehicles | speedup | view CPU (% of a core) | frames/s to one client |")
-    print("|---|---|---|---|")
+    print(f"source: {args.source}")
+    print("| vehicles | speedup | view CPU (% of a core) | frames/s to one client | kB/frame | vehicles shown |")
+    print("|---|---|---|---|---|---|")
     for spec in args.cases.split(","):
         n, s = spec.split("x")
-        cpu, fps = case(int(n), float(s), args.seconds)
-        print(f"| {n} | {float(s):g} | {cpu:.1f} | {fps:.1f} |", flush=True)
+        cpu, fps, kb, shown = case(int(n), float(s), args.seconds, args.source)
+        print(f"| {n} | {float(s):g} | {cpu:.1f} | {fps:.1f} | {kb:.1f} | {shown} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -3,8 +3,11 @@
 Ground-station code: works unchanged against any MAVSDK-compatible vehicle (PX4, ArduPilot,
 mavquad). Without ``--mission`` it flies the paper's mission built around the vehicle's own
 home position. Shows progress (item k of n, distance to the next waypoint), logs telemetry to
-CSV while flying, and ends with a summary; on any failure it prints one line saying why,
-leaves the vehicle safe (lands it if airborne, disarms it on the ground) and exits non-zero.
+CSV while flying, and ends with a summary: each waypoint, the failsafes seen (STATUSTEXTs of warning
+severity and worse, mode changes the script did not ask for, on the vehicle's clock) and where the
+flight ended. On any failure it prints one line saying why, leaves the vehicle safe (lands it if
+airborne, disarms it on the ground) and exits non-zero; so it does when a failsafe lands the vehicle
+short of the mission's end.
 
     python fly_mission.py                                   # paper's mission, udpin://0.0.0.0:14540
     python fly_mission.py --mission paper.plan --log flight.csv --summary summary.json
@@ -30,7 +33,7 @@ from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon
 from mavsdk.plugins.mission_raw import MissionItem
-from mavsdk.plugins.telemetry import LandedState
+from mavsdk.plugins.telemetry import FlightMode, LandedState, StatusTextType
 from mission_files import (
     FRAME_GLOBAL,
     NAV_LAND,
@@ -76,6 +79,49 @@ class Progress:
     total: int = 0
     dist_m: float = math.nan
     targets: list[Target] = field(default_factory=list)
+    pos: tuple[float, float, float] = (math.nan, math.nan, math.nan)  # the last local NED position, m
+    events: list[dict] = field(default_factory=list)  # failsafe candidates: STATUSTEXTs, mode changes
+
+
+async def vehicle_s(tel: TelemetryAsync) -> float:
+    """The vehicle's own clock (ATTITUDE time_boot_ms), s: any speedup works."""
+    return (await tel.attitude_euler()).timestamp_us * 1e-6
+
+
+async def record_failsafes(tel: TelemetryAsync, prog: Progress) -> None:
+    """Every STATUSTEXT of warning severity or worse and every mode change away from MISSION, timed."""
+    async def texts() -> None:
+        async for st in tel.subscribe_status_text():
+            if st.type.value >= StatusTextType.WARNING.value:
+                prog.events.append({"t_s": round(await vehicle_s(tel), 2), "kind": st.type.name.lower(),
+                                    "text": st.text})
+
+    async def modes() -> None:
+        last = None  # nothing counts before the vehicle reports MISSION (the mode before start may come first)
+        async for mode in tel.subscribe_flight_mode():
+            if last is not None and mode != last and mode != FlightMode.MISSION:
+                prog.events.append({"t_s": round(await vehicle_s(tel), 2), "kind": "mode", "text": mode.name})
+            if last is not None or mode == FlightMode.MISSION:
+                last = mode
+
+    await asyncio.gather(texts(), modes())
+
+
+def failsafes(events: list[dict], landed: bool) -> list[dict]:
+    """The events that were failsafes: all but the Hold the vehicle itself takes on touchdown."""
+    out = list(events)
+    if landed and out and (out[-1]["kind"], out[-1]["text"]) == ("mode", "HOLD"):
+        out.pop()
+    return out
+
+
+def ending(prog: Progress, seen: list[dict], reached: bool) -> dict:
+    """Where the flight ended and whether a failsafe put it there rather than at the last waypoint."""
+    last = prog.targets[-1] if prog.targets else None
+    away = math.nan if last is None else math.hypot(prog.pos[0] - last.ned[0], prog.pos[1] - last.ned[1])
+    short = not reached or (last is not None and not away <= max(last.radius_m, DEFAULT_ACCEPTANCE_M))
+    return {"north_m": prog.pos[0], "east_m": prog.pos[1], "down_m": prog.pos[2], "from_last_waypoint_m": away,
+            "by_failsafe": bool(seen) and short}
 
 
 def to_raw(items: list[Item]) -> list[MissionItem]:
@@ -161,10 +207,14 @@ async def wait_healthy(tel: TelemetryAsync, timeout_s: float) -> None:
 
 
 async def track_position(tel: TelemetryAsync, prog: Progress) -> None:
-    """Closest approach to every target, from the position stream (not polled: no sample is missed)."""
+    """Closest approach to every target once the mission has got to it (the item before it is current: the
+    progress is polled), from the position stream (not polled: no sample is missed)."""
     async for pv in tel.subscribe_position_velocity_ned():
         p = pv.position
+        prog.pos = (p.north_m, p.east_m, p.down_m)
         for t in prog.targets:
+            if prog.current < 0 or t.seq > prog.current + 1:
+                continue
             d = math.dist((p.north_m, p.east_m, p.down_m), t.ned)
             t.closest_m = min(t.closest_m, d)
             if t.seq == prog.current:
@@ -237,6 +287,7 @@ async def fly(args: argparse.Namespace, system: System, plugins: Plugins) -> dic
         t_boot0 = (await tel.attitude_euler()).timestamp_us
         wall0 = time.monotonic()
         await mission.start_mission()
+        tasks.append(asyncio.create_task(record_failsafes(tel, prog)))
         await watch(args, system, mission, tel, prog)
         t_flight = ((await tel.attitude_euler()).timestamp_us - t_boot0) * 1e-6
         heading = (await tel.heading()).heading_deg
@@ -249,27 +300,27 @@ async def fly(args: argparse.Namespace, system: System, plugins: Plugins) -> dic
         await asyncio.gather(*tasks, return_exceptions=True)
         if log_file is not None:
             log_file.close()
+    waypoints = [{"seq": t.seq, "command": t.name, "radius_m": t.radius_m, "closest_m": t.closest_m,
+                  "reached": t.closest_m <= t.radius_m} for t in prog.targets]
+    reached = all(w["reached"] for w in waypoints)
+    seen = failsafes(prog.events, await tel.landed_state() == LandedState.ON_GROUND)
     return {"items": len(items), "flight_time_s": t_flight, "wall_time_s": time.monotonic() - wall0,
-            "final_heading_deg": heading,
-            "waypoints": [{"seq": t.seq, "command": t.name, "radius_m": t.radius_m, "closest_m": t.closest_m,
-                           "reached": t.closest_m <= t.radius_m} for t in prog.targets]}
+            "final_heading_deg": heading, "waypoints": waypoints, "failsafes": seen,
+            "ended": ending(prog, seen, reached)}
 
 
 async def watch(args: argparse.Namespace, system: System, mission: MissionRawAsync, tel: TelemetryAsync,
                 prog: Progress) -> None:
-    """Until the mission is finished and the vehicle is on the ground; Failure on stall or link loss."""
+    """Until the mission is finished and the vehicle is on the ground, or a failsafe has landed and disarmed
+    it; Failure on stall (not while a failsafe flies the vehicle) or link loss."""
     bar = tqdm(total=prog.total, unit="item", desc="mission", file=sys.stderr, disable=args.quiet,
                bar_format="{desc} {bar} item {n}/{total}{postfix}")
-    # stalls are timed on the vehicle's own clock (ATTITUDE time_boot_ms), so any speedup works
-    async def vehicle_s() -> float:
-        return (await tel.attitude_euler()).timestamp_us * 1e-6
-
-    last_change, best = await vehicle_s(), math.inf
+    last_change, best = await vehicle_s(tel), math.inf
     lost_since: float | None = None
     try:
         while True:
             p = await mission.mission_progress()
-            now = await vehicle_s()
+            now = await vehicle_s(tel)
             if p.current != prog.current:
                 prog.current, last_change, best = p.current, now, math.inf
                 bar.n = max(0, min(p.current, prog.total))
@@ -279,6 +330,10 @@ async def watch(args: argparse.Namespace, system: System, mission: MissionRawAsy
             if await mission.is_mission_finished() and await tel.landed_state() == LandedState.ON_GROUND:
                 bar.n = prog.total
                 return
+            if prog.events and await tel.landed_state() == LandedState.ON_GROUND and not await tel.armed():
+                return  # a failsafe ended the flight
+            if prog.events:
+                last_change = now  # the vehicle flies its failsafe action: no progress expected
             if now - last_change > args.stall_timeout:
                 raise Failure(f"progress stalled at item {prog.current} for {args.stall_timeout:g} s (vehicle clock)")
             connected = await system.is_connected()
@@ -310,7 +365,25 @@ def report(summary: dict) -> str:
     lines.append(f"  final heading {summary['final_heading_deg']:.1f} deg; "
                  f"flight time {summary['flight_time_s']:.1f} s "
                  f"(vehicle clock), {summary['wall_time_s']:.1f} s wall")
+    for e in summary["failsafes"]:
+        what = f"mode {e['text']} (not asked for)" if e["kind"] == "mode" else f"{e['kind']}: {e['text']}"
+        lines.append(f"  failsafe at t = {e['t_s']:.1f} s (vehicle clock): {what}")
+    if not summary["failsafes"]:
+        lines.append("  failsafes: none")
+    end = summary["ended"]
+    lines.append(f"  ended at north {end['north_m']:.2f} m, east {end['east_m']:.2f} m, "
+                 f"{end['from_last_waypoint_m']:.2f} m from the last waypoint")
     return "\n".join(lines)
+
+
+def failsafe_line(summary: dict) -> str:
+    """One line: the failsafe that ended the flight short of the mission's end, and where."""
+    said = [e for e in summary["failsafes"] if e["kind"] != "mode"]
+    last = said[-1] if said else summary["failsafes"][-1]
+    end = summary["ended"]
+    return (f"fly_mission: failsafe ended the flight: {last['text']} (t = {last['t_s']:.1f} s); landed at "
+            f"north {end['north_m']:.2f} m, east {end['east_m']:.2f} m, {end['from_last_waypoint_m']:.2f} m "
+            "from the last waypoint")
 
 
 async def _main(args: argparse.Namespace) -> int:
@@ -329,9 +402,14 @@ async def _main(args: argparse.Namespace) -> int:
             safe = await make_safe(plugins.action, plugins.tel)
             print(f"fly_mission: {reason} (vehicle: {safe})", file=sys.stderr)
             return 2 if isinstance(exc, MissionFileError) else 1
-    print("mission finished, landed and disarmed:\n" + report(summary), flush=True)
+    by_failsafe = summary["ended"]["by_failsafe"]
+    head = "flight ended by a failsafe" if by_failsafe else "mission finished, landed and disarmed"
+    print(f"{head}:\n" + report(summary), flush=True)
     if args.summary is not None:
         args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+    if by_failsafe:
+        print(failsafe_line(summary), file=sys.stderr)
+        return 1
     return 0 if all(w["reached"] for w in summary["waypoints"]) else 1
 
 

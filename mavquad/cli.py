@@ -6,11 +6,13 @@ Bad flags and files end with one readable line on stderr and exit code 2, never 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from mavquad import demo, stability_cli, vehicle_cli
+from mavquad.experiment import RunSpec
 from mavquad.params import ParamsError
 from mavquad.sweep import cli as sweep_cli
 from mavquad.view import cli as view_cli
@@ -37,6 +39,8 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     specs = paper_runs(args.controller, args.model2_controller, args.profile)
     if args.study:
         specs += study_runs(args.profile)
+    if args.wind is not None:
+        specs = [_in_wind(spec, args.wind, args.seed) for spec in specs]
     results = {}
     for spec in specs:
         with tqdm(total=PAPER_DURATION_S, desc=f"{spec.name:22s}", unit="sim s", leave=False,
@@ -55,6 +59,20 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _in_wind(spec: RunSpec, wind: tuple[float, ...], seed: int) -> RunSpec:
+    """``spec`` in the wind SPEED,FROM_DEG[,TURB]; Model 1 then gets its rotor drag (K1 = K2 = Model 2's
+    linearised flapping drag) so that the wind reaches it too (docs/realism.md)."""
+    from mavquad.wind import WindParams
+
+    speed, from_deg, *turb = wind
+    try:
+        params = WindParams(wind_spd=speed, wind_dir=from_deg, wind_turb=turb[0] if turb else 0.0, seed=seed)
+    except ValueError as exc:
+        raise ParamsError(f"--wind: {exc}") from None
+    options = dataclasses.replace(spec.options, model1_rotor_drag=True) if spec.model == "simple" else spec.options
+    return dataclasses.replace(spec, wind=params, options=options)
+
+
 def _add_paper(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("paper", help="reproduce the paper's section-3 experiment (CSV, PNG, summary)")
     p.add_argument("--out", type=Path, default=Path("mavquad-out/paper"), help="output folder")
@@ -64,6 +82,9 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--profile", choices=("minjerk", "step"), default="minjerk", help="reference between waypoints")
     p.add_argument("--study", action="store_true", help="also the runs that isolate each finding's cause")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--wind", type=vehicle_cli.wind_arg, metavar="SPEED,FROM_DEG[,TURB]",
+                   help="fly every run in this wind (m/s, deg it comes from, Dryden m/s); docs/realism.md")
+    p.add_argument("--seed", type=vehicle_cli.seed_arg, default=0, help="random seed of the turbulence (default 0)")
     p.set_defaults(func=_cmd_paper)
 
 

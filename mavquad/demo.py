@@ -1,13 +1,16 @@
 """``mavquad demo``: start a vehicle, fly the paper's mission with gcs_scripts/fly_mission.py, plot it.
 
 The ground-station side runs as the scripts a user would run, in their own processes, over
-loopback UDP on a free port; the vehicle is stopped at the end whatever happened.
+loopback UDP on a free port; the vehicle is stopped at the end whatever happened. With ``--view``
+the vehicle (and the view it serves) stays up after the flight, so the page keeps showing it, until
+Ctrl-C; the demo says so in one line.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -15,6 +18,7 @@ import threading
 from pathlib import Path
 
 from mavquad.params import load_vehicle
+from mavquad.view import cli as view_cli
 
 __all__ = ["add_parser", "gcs_scripts_dir", "run_demo"]
 
@@ -42,8 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--speedup", type=float, default=1.0, help="simulated time per wall time (default 1)")
     p.add_argument("--mission", type=Path, help="fly this .plan/WPL file (relocated to home) instead")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--view", action="store_true", help="watch the flight in the browser (the vehicle's own view)")
-    p.add_argument("--view-port", type=int, default=0, help="the view's web port (default: a free one)")
+    p.add_argument("--view", action="store_true", help="watch the flight in the browser (the vehicle's own view); "
+                                                       "it stays up after the flight until Ctrl-C")
+    view_cli.add_view_flags(p, prefix="view-")
     p.set_defaults(func=run_demo)
 
 
@@ -59,7 +64,7 @@ def run_demo(args: argparse.Namespace) -> int:
     vehicle = subprocess.Popen(
         [sys.executable, "-m", "mavquad", "sim", "--port", "0", "--out", f"127.0.0.1:{port}", "--model", args.model,
          "--params", str(args.params), "--speedup", str(args.speedup), "--tlog", str(out / "flight.tlog"),
-         *(["--view", "--view-port", str(args.view_port)] if args.view else [])],
+         *(_view_flags(args) if args.view else [])],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert vehicle.stdout is not None
@@ -67,8 +72,12 @@ def run_demo(args: argparse.Namespace) -> int:
         if not started.startswith("mavquad sim: sysid"):
             print(f"mavquad demo: the vehicle did not start: {started.strip() or 'no output'}", file=sys.stderr)
             return 2
-        if args.view:  # "mavquad sim: view on URL" follows the start line
-            print(f"mavquad demo: {vehicle.stdout.readline().strip().removeprefix('mavquad sim: ')}", flush=True)
+        view_line = vehicle.stdout.readline().strip() if args.view else ""  # "mavquad sim: view on URL"
+        if args.view and not view_line.startswith("mavquad sim: view on "):
+            print(f"mavquad demo: the view did not start: {view_line or 'no output'}", file=sys.stderr)
+            return 2
+        if view_line:
+            print(f"mavquad demo: {view_line.removeprefix('mavquad sim: ')}", flush=True)
         # keep the vehicle's pipe drained (its warnings would otherwise fill it and block it)
         threading.Thread(target=vehicle.stdout.read, daemon=True).start()
         fly = [sys.executable, str(scripts / "fly_mission.py"), "--url", f"udpin://127.0.0.1:{port}",
@@ -86,6 +95,9 @@ def run_demo(args: argparse.Namespace) -> int:
             subprocess.call([sys.executable, str(scripts / "plot_flight.py"), str(out / "telemetry.csv"),
                              "--mission", str(out / "mission.plan"), "--out", str(out / "flight"),
                              "--title", f"paper mission, {args.model} model"])
+        _summary(out)
+        if view_line:
+            _linger(view_line.split()[-1])
     finally:
         vehicle.terminate()
         try:
@@ -93,10 +105,32 @@ def run_demo(args: argparse.Namespace) -> int:
         except subprocess.TimeoutExpired:
             vehicle.kill()
             vehicle.wait()
+    return rc
+
+
+def _view_flags(args: argparse.Namespace) -> list[str]:
+    """The demo's view flags, passed on to ``mavquad sim`` (bind, port, ``--open``, tiles)."""
+    flags = ["--view", "--view-bind", args.view_bind, "--view-port", str(args.view_port)]
+    if args.open:
+        flags.append("--open")
+    if args.view_tiles is not None:
+        flags += ["--view-tiles", args.view_tiles]
+    return flags
+
+
+def _summary(out: Path) -> None:
     if (out / "summary.json").exists():
         s = json.loads((out / "summary.json").read_text())
         reached = sum(w["reached"] for w in s["waypoints"])
         print(f"mavquad demo: {reached}/{len(s['waypoints'])} waypoints reached, final heading "
-              f"{s['final_heading_deg']:.1f} deg, flight time {s['flight_time_s']:.1f} s; results in {out}")
-    return rc
+              f"{s['final_heading_deg']:.1f} deg, flight time {s['flight_time_s']:.1f} s; results in {out}", flush=True)
+
+
+def _linger(url: str) -> None:
+    """Keep the vehicle and its view up after the flight, so the page still shows it, until Ctrl-C (or SIGTERM)."""
+    stop = {signal.SIGINT, signal.SIGTERM}
+    signal.pthread_sigmask(signal.SIG_BLOCK, stop)  # taken by sigwait below, not by Python's handlers
+    print(f"mavquad demo: finished; the view is still at {url}, Ctrl-C to quit", flush=True)
+    signal.sigwait(stop)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, stop)
 

@@ -17,6 +17,7 @@ from mavquad.models import ModelOptions, build_model
 from mavquad.params import load_controller, load_vehicle
 from mavquad.simulate import SimResult, simulate
 from mavquad.state import hover_state
+from mavquad.wind import WindField, WindParams
 
 __all__ = ["PAPER_DURATION_S", "RunSpec", "paper_runs", "run", "study_runs"]
 
@@ -37,6 +38,7 @@ class RunSpec:
     profile: str = "minjerk"
     dt_s: float = 1e-3
     controller_rate_hz: float | None = None  # None: the controller file's rate
+    wind: WindParams | None = None  # None: calm air (the paper's)
 
 
 def run(spec: RunSpec, progress: Callable[[float], None] | None = None) -> SimResult:
@@ -51,8 +53,9 @@ def run(spec: RunSpec, progress: Callable[[float], None] | None = None) -> SimRe
     reference = paper_reference(spec.profile)
     model = build_model(spec.model, vehicle, spec.options)
     x0 = hover_state(reference(0.0).pos_ned, reference(0.0).yaw_rad)
+    wind = None if spec.wind is None or spec.wind.calm else WindField(spec.wind)
     return simulate(model, build_controller(cparams, vehicle), reference, x0, PAPER_DURATION_S,
-                    dt_s=spec.dt_s, controller_rate_hz=rate, progress=progress)
+                    dt_s=spec.dt_s, controller_rate_hz=rate, progress=progress, wind=wind)
 
 
 def paper_runs(controller1: str = "paper_pd", controller2: str = "sl_quadrotor_cascade",

@@ -103,10 +103,14 @@ class RotorParams:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DragParams:
-    """Model 1's linear drag coefficients K1..K6 of the paper's eq. 2 (default 0)."""
+    """Model 1's linear drag coefficients K1..K6 of the paper's eq. 2 (default 0), Model 2's frame drag.
+
+    Both act on the air-relative velocity v - wind (docs/realism.md).
+    """
 
     linear_n_s_per_m: tuple[float, float, float]  # K1, K2, K3 on x, y, z velocity (world)
     angular_n_m_s_per_rad: tuple[float, float, float]  # K5 roll, K4 pitch, K6 yaw (Euler rates)
+    body_cd_area_m2: float = 0.0  # Model 2 frame drag Cd A, m^2: F = -0.5 rho Cd A |v_air| v_air (toolbox: 0)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -281,6 +285,8 @@ def validate_vehicle(v: VehicleParams, where: str = "vehicle") -> VehicleParams:
     for i, k in enumerate(v.drag.linear_n_s_per_m + v.drag.angular_n_m_s_per_rad):
         if k < 0:
             raise ParamsError(f"{where}.drag: coefficient {i} must be >= 0, got {k}")
+    if v.drag.body_cd_area_m2 < 0:
+        raise ParamsError(f"{where}.drag.body_cd_area_m2: must be >= 0, got {v.drag.body_cd_area_m2}")
     return v
 
 

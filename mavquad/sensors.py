@@ -116,7 +116,7 @@ def ned_to_body(phi: float, the: float, psi: float, v: tuple[float, float, float
 
 
 def _sample(ap: Autopilot) -> SensorSample:
-    x = ap.x
+    x = ap.flight.x  # the truth: these are the sensors' inputs, not what the estimator made of them
     phi, the, psi = float(x[3]), float(x[4]), float(x[5])
     g = ap.model.vehicle.gravity_m_s2
     if ap.flight.on_ground or ap.crashed is not None:  # held by the ground, or stopped where it crashed

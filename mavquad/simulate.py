@@ -24,8 +24,9 @@ from mavquad.control.controllers import Controller
 from mavquad.control.reference import ControlSetpoint, Setpoint
 from mavquad.models import Model, kernels
 from mavquad.state import FloatArray
+from mavquad.wind import WindField
 
-__all__ = ["ContactLimits", "EndReason", "Flight", "SimResult", "simulate"]
+__all__ = ["STATUS_END", "ContactLimits", "EndReason", "Flight", "SimResult", "simulate"]
 
 
 class EndReason(enum.Enum):
@@ -35,6 +36,7 @@ class EndReason(enum.Enum):
     CRASH_IMPACT = "crash: ground impact"
     CRASH_ATTITUDE = "crash: attitude beyond limit (loss of control)"
     DIVERGED = "diverged: non-finite state"
+    CRASH_COLLISION = "crash: collision with another vehicle"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -47,8 +49,9 @@ class ContactLimits:
     max_tilt_deg: float = 80.0
 
 
-_STATUS = {kernels.STATUS_IMPACT: EndReason.CRASH_IMPACT, kernels.STATUS_ATTITUDE: EndReason.CRASH_ATTITUDE,
-           kernels.STATUS_DIVERGED: EndReason.DIVERGED}
+STATUS_END = {  # a kernel status -> why the flight ended
+    kernels.STATUS_IMPACT: EndReason.CRASH_IMPACT, kernels.STATUS_ATTITUDE: EndReason.CRASH_ATTITUDE,
+    kernels.STATUS_DIVERGED: EndReason.DIVERGED}
 
 
 @dataclass
@@ -80,6 +83,11 @@ class Flight:
                                   math.cos(math.radians(lim.max_tilt_deg))])
 
     @property
+    def contact(self) -> FloatArray:
+        """The contact limits as the kernels read them (``models.kernels.C_*``)."""
+        return self._contact
+
+    @property
     def tick_s(self) -> float:
         """Simulated time of one tick (one controller period)."""
         return self.dt_s * self.controller_every
@@ -96,7 +104,7 @@ class Flight:
         self.steps += taken
         self.t_s = self.steps * self.dt_s
         if status != kernels.STATUS_OK:
-            self.end = _STATUS[status]
+            self.end = STATUS_END[status]
         return self.end
 
 
@@ -120,10 +128,12 @@ class SimResult:
 def simulate(model: Model, controller: Controller, reference: Callable[[float], Setpoint],
              x0: FloatArray, duration_s: float, *, dt_s: float = 1e-3, controller_rate_hz: float = 0.0,
              log_rate_hz: float = 100.0, limits: ContactLimits | None = None,
-             progress: Callable[[float], None] | None = None) -> SimResult:
+             progress: Callable[[float], None] | None = None, wind: WindField | None = None) -> SimResult:
     """Fly ``reference`` from ``x0`` for ``duration_s``; ``controller_rate_hz`` 0 = every step.
 
     The reference is sampled whenever the controller runs. ``progress(t)`` is called at the log rate.
+    ``wind`` is sampled along the path once per controller period and held over it (the model's
+    plant vector carries it; calm air when None).
     """
     every = 1 if controller_rate_hz <= 0 else max(1, round(1.0 / (controller_rate_hz * dt_s)))
     flight = Flight(model, controller, np.asarray(x0, float), dt_s, every, limits or ContactLimits())
@@ -134,6 +144,10 @@ def simulate(model: Model, controller: Controller, reference: Callable[[float], 
     rp.append(sp.pos_ned)
     ry.append(sp.yaw_rad)
     for i in range(n_ticks):
+        if wind is not None:
+            x = flight.x
+            model.plant[kernels.WIND:kernels.WIND + 3] = wind.sample(flight.t_s, x[:3].tolist(), x[6:9].tolist(),
+                                                                     flight.tick_s)
         sp = reference(flight.t_s)
         end = flight.tick(sp)
         if end is not None or (i + 1) % log_every == 0:

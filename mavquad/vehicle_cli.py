@@ -1,4 +1,9 @@
-"""``mavquad sim``: start one simulated vehicle on UDP (the composition root of the vehicle)."""
+"""``mavquad sim``: start one simulated vehicle, or ``--count N`` in one process, on UDP (the composition root).
+
+Vehicle i (0-based) of a fleet follows PX4's multi-vehicle SITL: system id ``--sysid`` + i, local
+port ``--port`` + i, sending to every ``--out`` HOST:PORT + i and to every ``--gcs-out`` unshifted;
+its home is ``--home`` shifted on a grid of ``--spacing`` m (or line i of ``--homes``). docs/fleet.md.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ import math
 import signal
 import sys
 import tempfile
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,9 +26,11 @@ from mavquad.geo import GeoOrigin
 from mavquad.params import ParamsError, load_controller, load_vehicle
 from mavquad.view import cli as view_cli
 
-__all__ = ["add_parser", "run_vehicle"]
+__all__ = ["add_parser", "run_vehicle", "seed_arg", "wind_arg"]
 
-DEFAULT_OUTS = ("127.0.0.1:14540", "127.0.0.1:14550")
+DEFAULT_OUT = "127.0.0.1:14540"  # vehicle i sends to port + i (PX4's API/offboard port of instance i)
+DEFAULT_GCS_OUT = "127.0.0.1:14550"  # every vehicle, unshifted: one ground station sees all by system id
+MAX_COUNT = 254  # MAVLink system ids 1..254; 255 stays for ground stations
 
 
 def _address(text: str) -> tuple[str, int]:
@@ -64,6 +72,83 @@ def _port(text: str) -> int:
     return int(text)
 
 
+def _count(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= MAX_COUNT:
+        raise argparse.ArgumentTypeError(f"count must be 1..{MAX_COUNT}, got {text!r}")
+    return int(text)
+
+
+def wind_arg(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected SPEED,FROM_DEG[,TURB], got {text!r}") from None
+    if len(values) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"expected SPEED,FROM_DEG[,TURB], got {text!r}")
+    return values
+
+
+def seed_arg(text: str) -> int:
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {text!r}")
+    return int(text)
+
+
+def _gcs_out(text: str) -> tuple[str, int] | None:
+    return None if text == "none" else _address(text)
+
+
+class FleetError(ValueError):
+    """A fleet's flags do not fit together (ports past 65535, too few homes): one line, exit 2."""
+
+
+def _fleet_plan(args: argparse.Namespace) -> tuple[list[GeoOrigin], list[tuple[float, float, float]]]:
+    """Each vehicle's home and its offset (m, NED) from vehicle 0's home; raises FleetError."""
+    n = args.count
+    if args.sysid + n - 1 > MAX_COUNT:
+        raise FleetError(f"--sysid {args.sysid} with --count {n} runs past system id {MAX_COUNT}")
+    if args.port != 0 and args.port + n - 1 > 65535:
+        raise FleetError(f"--port {args.port} with --count {n} runs past port 65535")
+    for host, port in args.out or []:
+        if port + n - 1 > 65535:
+            raise FleetError(f"--out {host}:{port} with --count {n} runs past port 65535")
+    if args.homes is not None:
+        homes = _read_homes(args.homes, n)
+        h0 = homes[0]
+        offsets = [(*h0.to_local(h.lat_deg, h.lon_deg), h0.alt_m - h.alt_m) for h in homes]
+        return homes, offsets
+    cols = math.ceil(math.sqrt(n))
+    offsets = [((i // cols) * args.spacing, (i % cols) * args.spacing, 0.0) for i in range(n)]
+    return [_shifted(args.home, dn, de) for dn, de, _ in offsets], offsets
+
+
+def _shifted(home: GeoOrigin, north_m: float, east_m: float) -> GeoOrigin:
+    lat, lon = home.to_global(north_m, east_m)
+    return GeoOrigin(lat, lon, home.alt_m)
+
+
+def _read_homes(path: Path, n: int) -> list[GeoOrigin]:
+    try:
+        lines = [ln.strip() for ln in path.read_text().splitlines()]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FleetError(f"cannot read --homes {path}: {getattr(exc, 'strerror', None) or exc}") from None
+    lines = [ln for ln in lines if ln and not ln.startswith("#")]
+    if len(lines) < n:
+        raise FleetError(f"--homes {path} has {len(lines)} homes for --count {n}")
+    homes = []
+    for k, line in enumerate(lines[:n], 1):
+        try:
+            homes.append(_home(line))
+        except argparse.ArgumentTypeError as exc:
+            raise FleetError(f"--homes {path}: home {k}: {exc}") from None
+    return homes
+
+
+def _indexed(path: Path | None, i: int, n: int) -> Path | None:
+    """``path`` for vehicle ``i``: unchanged for one vehicle, ``<stem>-<i><suffix>`` in a fleet."""
+    return path if path is None or n == 1 else path.with_name(f"{path.stem}-{i}{path.suffix}")
+
+
 def _log_dir(args: argparse.Namespace) -> Path | None:
     """The flight-log folder: ``--log-dir`` (created if missing, and proven writable), a new temp folder, or None."""
     if args.no_log:
@@ -82,7 +167,7 @@ def _start_view(server: object, args: argparse.Namespace) -> Callable[[], None]:
     from mavquad.view.sim_feed import SimSource
 
     source = SimSource(server, args.speedup)  # type: ignore[arg-type]
-    web = view_cli.start_view(source, args.view_bind, args.view_port, args.open, "mavquad sim")
+    web = view_cli.start_view(source, args.view_bind, args.view_port, args.open, "mavquad sim", tiles=args.view_tiles)
 
     def stop() -> None:
         source.close()
@@ -98,13 +183,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--controller-rate", type=_positive, default=250.0, metavar="HZ",
                    help="controller sample rate (default 250 Hz; physics runs at --physics-rate)")
     p.add_argument("--physics-rate", type=_positive, default=1000.0, metavar="HZ", help="RK4 rate (default 1000)")
+    p.add_argument("--count", type=_count, default=1, metavar="N",
+                   help="N vehicles in this process, on one clock (default 1; docs/fleet.md)")
     p.add_argument("--out", type=_address, action="append", metavar="HOST:PORT",
-                   help=f"send to this address (repeatable; default {' and '.join(DEFAULT_OUTS)})")
-    p.add_argument("--port", type=_port, default=14580, help="local UDP port (default 14580; 0 = any free)")
+                   help=f"vehicle i sends to HOST:PORT+i (repeatable; default {DEFAULT_OUT}, and --gcs-out)")
+    p.add_argument("--gcs-out", type=_gcs_out, action="append", metavar="HOST:PORT",
+                   help=f"every vehicle also sends here, unshifted (repeatable; 'none': off; default {DEFAULT_GCS_OUT} "
+                        "unless --out is given)")
+    p.add_argument("--port", type=_port, default=14580, help="local UDP port of vehicle 0, i at +i (default 14580; "
+                                                             "0 = any free)")
     p.add_argument("--bind", default="127.0.0.1", help="local address to bind (default 127.0.0.1)")
     p.add_argument("--sysid", type=_sysid, default=1, help="MAVLink system id (default 1)")
     p.add_argument("--home", type=_home, default=GeoOrigin(47.397742, 8.545594, 488.0), metavar="LAT,LON,ALT",
                    help="home position (default PX4 SITL's 47.397742,8.545594,488)")
+    p.add_argument("--spacing", type=_positive, default=3.0, metavar="M",
+                   help="a fleet's homes: a square grid this many metres apart, rows north (default 3)")
+    p.add_argument("--homes", type=Path, metavar="FILE", help="a fleet's homes: one LAT,LON,ALT line per vehicle")
+    p.add_argument("--collide", action="store_true",
+                   help="vehicles that touch (a sphere of the rotor span each) crash (default off)")
+    p.add_argument("--wind", type=wind_arg, metavar="SPEED,FROM_DEG[,TURB]",
+                   help="steady wind (m/s, the direction it comes from) and Dryden turbulence (m/s at 20 ft): "
+                        "SIM_WIND_SPD, SIM_WIND_DIR, SIM_WIND_TURB (docs/realism.md)")
+    p.add_argument("--noise", choices=("on", "off"), default="off",
+                   help="on: seeded noisy sensors and the estimator the autopilot flies on (docs/realism.md); "
+                        "off: exact sensors, the truth (default)")
+    p.add_argument("--seed", type=seed_arg, default=0,
+                   help="random seed of the wind and the sensors (vehicle i: seed + i; default 0)")
     p.add_argument("--speedup", type=_positive, default=1.0, help="simulated time per wall time (default 1)")
     p.add_argument("--tlog", type=Path, help="record every MAVLink message in and out (tlog format)")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
@@ -122,22 +226,59 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=run_vehicle)
 
 
-def run_vehicle(args: argparse.Namespace) -> int:
-    from mavquad.mavlink.link import MavLink
-    from mavquad.mavlink.server import VehicleServer
-    from mavquad.mavlink.signing import SigningKeyError, load_key
-    from mavquad.param_file import read_param_file, write_param_file
+def _bases(args: argparse.Namespace) -> tuple[list[tuple[str, int]], list[tuple[str, int]]]:
+    """The --out addresses (shifted per vehicle) and the --gcs-out ones (shared); --out alone means only those."""
+    gcs = args.gcs_out if args.gcs_out is not None else ([] if args.out else [_address(DEFAULT_GCS_OUT)])
+    return args.out or [_address(DEFAULT_OUT)], [a for a in gcs if a is not None]
 
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="mavquad: %(message)s")
+
+def _outs(args: argparse.Namespace, i: int) -> list[tuple[str, int]]:
+    """Vehicle ``i``'s destinations: every --out shifted by i, then every --gcs-out as it is."""
+    shifted, shared = _bases(args)
+    return [(h, p + i) for h, p in shifted] + shared
+
+
+def _autopilot(args: argparse.Namespace, home: GeoOrigin, i: int) -> Autopilot:
+    from mavquad.param_file import read_param_file
+
     vehicle = load_vehicle(args.params)
     controller = dataclasses.replace(load_controller(args.controller), rate_hz=args.controller_rate)
-    ap = Autopilot(vehicle, controller, args.model, args.home, dt_s=1.0 / args.physics_rate)
+    ap = Autopilot(vehicle, controller, args.model, home, dt_s=1.0 / args.physics_rate, seed=args.seed + i,
+                   estimation=args.noise == "on")
     if args.param_file is not None:
         for name, value in read_param_file(args.param_file).items():
             try:
                 ap.set_param(name, value)
             except TunableError as exc:
                 raise ParamsError(f"{args.param_file}: {exc}") from None
+    for name, value in zip(("SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB"), args.wind or (), strict=False):
+        try:
+            ap.set_param(name, value)
+        except TunableError as exc:
+            raise ParamsError(f"--wind: {exc}") from None
+    return ap
+
+
+def _span(values: list[int]) -> str:
+    return str(values[0]) if len(values) == 1 else f"{values[0]}-{values[-1]}"
+
+
+def run_vehicle(args: argparse.Namespace) -> int:
+    from mavquad.autopilot.fleet import Fleet
+    from mavquad.mavlink.link import MavLink
+    from mavquad.mavlink.loop import FleetLoop
+    from mavquad.mavlink.server import VehicleServer
+    from mavquad.mavlink.signing import SigningKeyError, load_key
+    from mavquad.param_file import write_param_file
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="mavquad: %(message)s")
+    n = args.count
+    try:
+        homes, offsets = _fleet_plan(args)
+    except FleetError as exc:
+        print(f"mavquad sim: {exc}", file=sys.stderr)
+        return 2
+    aps = [_autopilot(args, home, i) for i, home in enumerate(homes)]
     try:
         key = load_key(args.signing_key) if args.signing_key is not None else None
     except SigningKeyError as exc:
@@ -148,13 +289,23 @@ def run_vehicle(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"mavquad sim: cannot write flight logs to {args.log_dir}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    outs = args.out or [_address(a) for a in DEFAULT_OUTS]
-    try:
-        link = MavLink(args.port, outs, sysid=args.sysid, bind_host=args.bind, tlog=args.tlog, signing_key=key)
-    except OSError as exc:
-        print(f"mavquad sim: cannot use UDP {args.bind}:{args.port}: {exc.strerror}", file=sys.stderr)
-        return 2
-    server = VehicleServer(ap, link, PacedClock(args.speedup), save_params_to=args.save_params, log_dir=log_dir)
+    links: list[MavLink] = []
+    for i in range(n):
+        port = 0 if args.port == 0 else args.port + i
+        try:
+            links.append(MavLink(port, _outs(args, i), sysid=args.sysid + i, bind_host=args.bind,
+                                 tlog=_indexed(args.tlog, i, n), signing_key=key))
+        except OSError as exc:
+            for link in links:
+                link.close()
+            print(f"mavquad sim: cannot use UDP {args.bind}:{port}: {exc.strerror}", file=sys.stderr)
+            return 2
+    clock = PacedClock(args.speedup)
+    servers = [VehicleServer(ap, link, clock, save_params_to=_indexed(args.save_params, i, n),
+                             log_dir=log_dir if log_dir is None or n == 1 else log_dir / f"instance_{i}")
+               for i, (ap, link) in enumerate(zip(aps, links, strict=True))]
+    fleet = Fleet(aps, offsets, collide=args.collide)
+    loop = FleetLoop(servers, clock, fleet)
     stop = {"now": False}
 
     def _stop(_signum: int, _frame: object) -> None:
@@ -162,27 +313,47 @@ def run_vehicle(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
-    print(f"mavquad sim: sysid {args.sysid}, {args.model} model, {vehicle.name}, speedup {args.speedup:g}; "
-          f"udp {args.bind}:{link.port} -> {', '.join(f'{h}:{p}' for h, p in outs)}; "
-          f"logs {log_dir if log_dir is not None else 'off'}", flush=True)
+    ap0 = aps[0]
+    shifted, shared = _bases(args)
+    dests = ", ".join([f"{h}:{p}{'+i' if n > 1 else ''}" for h, p in shifted] + [f"{h}:{p}" for h, p in shared])
+    who = f"sysid {args.sysid}" if n == 1 else f"{n} vehicles, sysid {_span([args.sysid, args.sysid + n - 1])}"
+    ports = _span([link.port for link in links]) if args.port != 0 else ",".join(str(link.port) for link in links)
+    print(f"mavquad sim: {who}, {args.model} model, {ap0.model.vehicle.name}, speedup {args.speedup:g}; "
+          f"udp {args.bind}:{ports} -> {dests}; logs {log_dir if log_dir is not None else 'off'}"
+          + ("; collisions on" if args.collide else ""), flush=True)
     try:
-        view = _start_view(server, args) if args.view else None
+        view = _start_view(servers[0], args) if args.view else None
     except OSError as exc:
         print(f"mavquad sim: cannot serve the view on {args.view_bind}:{args.view_port}: {exc.strerror or exc}",
               file=sys.stderr)
-        link.close()
+        for link in links:
+            link.close()
         return 2
     try:
-        server.serve(lambda: stop["now"], args.duration or math.inf)
+        loop.serve(lambda: stop["now"], args.duration or math.inf)
     finally:
         if view is not None:
             view()
-        if args.save_params is not None:
-            write_param_file(args.save_params, ap.values)
-        link.close()
+        for i, ap in enumerate(aps):
+            saved = _indexed(args.save_params, i, n)
+            if saved is not None:
+                write_param_file(saved, ap.values)
+        loop.close()
+        for link in links:
+            link.close()
         if args.log_dir is None and log_dir is not None:  # a default temp folder that got no flight: no litter
-            with contextlib.suppress(OSError):
-                log_dir.rmdir()
-    stats = ", ".join(f"{k} {v}" for k, v in sorted(link.stats.items()))
-    print(f"mavquad sim: stopped at t = {ap.t_s:.1f} s ({stats})", flush=True)
+            for folder in [*(log_dir / f"instance_{i}" for i in range(n) if n > 1), log_dir]:
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+    total: Counter[str] = Counter()
+    for link in links:
+        total.update(link.stats)
+    stats = ", ".join(f"{k} {v}" for k, v in sorted(total.items()))
+    print(f"mavquad sim: stopped at t = {ap0.t_s:.1f} s ({stats})", flush=True)
+    for i, j, t in fleet.collisions:
+        print(f"mavquad sim: collision: vehicles {args.sysid + i} and {args.sysid + j} at t = {t:.2f} s "
+              "(both crashed)", flush=True)
+    for i, ap in enumerate(aps):
+        if ap.crashed is not None and n > 1:
+            print(f"mavquad sim: vehicle {args.sysid + i} crashed: {ap.crashed.value}", flush=True)
     return 0

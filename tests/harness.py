@@ -70,13 +70,61 @@ def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 1
             proc.wait()
 
 
+def free_udp_block(n: int, tries: int = 200) -> int:
+    """A port B such that B..B+n-1 are all free UDP ports on 127.0.0.1 (for a fleet's shifted --out)."""
+    import random
+
+    for _ in range(tries):
+        base = random.randint(20000, 60000 - n)
+        socks: list[socket.socket] = []
+        try:
+            for port in range(base, base + n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise AssertionError(f"no {n} consecutive free UDP ports")
+
+
+@contextlib.contextmanager
+def fleet_process(n: int, *extra: str, speedup: float = 10.0,
+                  timeout_s: float = 30.0) -> Iterator[tuple[subprocess.Popen[str], list[int], int]]:
+    """``mavquad sim --count n`` (free ports) sending vehicle i to 127.0.0.1:base+i and to no GCS port;
+    yields (process, each vehicle's own port, base)."""
+    base = free_udp_block(n)
+    cmd = [sys.executable, "-m", "mavquad", "sim", "--count", str(n), "--port", "0", "--out", f"127.0.0.1:{base}",
+           "--gcs-out", "none", "--speedup", str(speedup), "--no-log", *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        match = re.search(r"udp [\d.]+:([\d,]+) ", line)
+        assert match, f"fleet did not start: {line}{proc.stdout.read() if proc.poll() is not None else ''}"
+        out: list[str] = []
+        threading.Thread(target=lambda: out.extend(proc.stdout or []), daemon=True).start()
+        proc.output = out  # type: ignore[attr-defined]
+        yield proc, [int(p) for p in match.group(1).split(",")], base
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 class InProcessVehicle:
     """A VehicleServer on real loopback sockets, run by a background thread."""
 
     def __init__(self, clock: Clock | None = None, model: str = "full", log_dir: Path | None = None,
-                 **link_kw: object) -> None:
+                 ap_kw: dict[str, object] | None = None, **link_kw: object) -> None:
         self.gcs_port = free_udp_port()
-        self.ap = Autopilot(load_vehicle("rtb_quadrotor"), _controller(), model)
+        self.ap = Autopilot(load_vehicle("rtb_quadrotor"), _controller(), model, **(ap_kw or {}))  # type: ignore[arg-type]
         self.link = MavLink(0, [("127.0.0.1", self.gcs_port)], **link_kw)  # type: ignore[arg-type]
         self.clock = clock or PacedClock(20.0)
         self.server = VehicleServer(self.ap, self.link, self.clock, log_dir=log_dir)
@@ -123,11 +171,11 @@ def connect(conn: mavutil.mavfile, timeout_s: float = 5.0) -> None:
     conn.target_system, conn.target_component = 1, 1
 
 
-def command(conn: mavutil.mavfile, cmd: int, *params: float, timeout_s: float = 3.0) -> int:
-    """COMMAND_LONG and its ACK's result."""
+def command(conn: mavutil.mavfile, cmd: int, *params: float, timeout_s: float = 3.0, target: int = 1) -> int:
+    """COMMAND_LONG to system ``target`` and its ACK's result."""
     p = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(1, 1, cmd, 0, *p)
-    ack = wait_for(conn, "COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
+    conn.mav.command_long_send(target, 1, cmd, 0, *p)
+    ack = wait_for(conn, "COMMAND_ACK", timeout_s, lambda m: m.command == cmd and m.get_srcSystem() == target)
     return int(ack.result)  # type: ignore[attr-defined]
 
 

@@ -51,7 +51,7 @@ def test_batch_rows_equal_the_single_flight_loop(parallel):
     assert result.summary.dtype == SUMMARY_DTYPE and len(result) == len(configs)
     assert set(result.trajectories) == set(range(0, len(configs), 5))
     outcomes = {result.flight(i).outcome for i in range(len(configs))}
-    assert outcomes == set(EndReason)
+    assert outcomes == set(EndReason) - {EndReason.CRASH_COLLISION}  # collisions need a fleet (test_fleet)
     for i, c in enumerate(configs):
         alone = fly_config(c)
         row = result.flight(i)

@@ -18,17 +18,25 @@ from mavquad.mavlink.identity import custom_mode
 from .harness import InProcessVehicle, command, connect, gcs, wait_for
 
 pytestmark = pytest.mark.timeout(60)
-VALUES = {"NAV_DLL_ACT": 2, "NAV_RCL_ACT": 2, "COM_OBL_RC_ACT": 5, "GF_ACTION": 2, "COM_LOW_BAT_ACT": 3}
+VALUES = {"NAV_DLL_ACT": 2, "NAV_RCL_ACT": 2, "COM_OBL_RC_ACT": 5, "GF_ACTION": 2, "COM_LOW_BAT_ACT": 3,
+          "COM_FAIL_ACT_T": 0.0, "COM_RCL_EXCEPT": 0, "COM_DLL_EXCEPT": 0}  # no Hold delay unless a test asks
 
 
 def _step(fs: Failsafe, failing: dict[str, str], *, changed: bool = False, armed: bool = True,
-          mode: Mode = Mode.MISSION, **values: int):
-    return fs.update(failing, {**VALUES, **values}, armed=armed, mode_changed=changed, user_mode=mode)
+          mode: Mode = Mode.MISSION, t: float = 0.0, **values: float):
+    return fs.update(failing, {**VALUES, **values}, t_s=t, armed=armed, mode_changed=changed, user_mode=mode)
+
+
+def _armed() -> Failsafe:
+    """A failsafe that has seen the vehicle arm with nothing failing."""
+    fs = Failsafe()
+    _step(fs, {})
+    return fs
 
 
 # ------------------------------------------------------------------------------------------ the pure framework
 def test_most_severe_action_wins_and_each_is_announced_once():
-    fs = Failsafe()
+    fs = _armed()
     sel = _step(fs, {"battery_low": ""})
     assert sel.action is Action.WARN and sel.notices == (("warning", "Low battery level, return advised"),)
     sel = _step(fs, {"battery_low": "", "gcs_connection_lost": ""})
@@ -45,7 +53,7 @@ def test_most_severe_action_wins_and_each_is_announced_once():
 
 
 def test_regained_is_reported_and_clear_conditions_hold():
-    fs = Failsafe()
+    fs = _armed()
     assert _step(fs, {"gcs_connection_lost": ""}, NAV_DLL_ACT=1).action is Action.HOLD
     sel = _step(fs, {}, NAV_DLL_ACT=1)  # Hold clears with its condition
     assert sel.action is Action.NONE and ("info", "Data link regained") in sel.notices
@@ -56,12 +64,12 @@ def test_regained_is_reported_and_clear_conditions_hold():
 
 
 def test_operator_takes_over_unless_the_action_forbids_it():
-    fs = Failsafe()
+    fs = _armed()
     _step(fs, {"geofence_breached": "Geofence: vehicle outside the fence"})
     sel = _step(fs, {"geofence_breached": "x"}, changed=True, mode=Mode.POSCTL)
     assert sel.action is Action.WARN and fs.user_takeover and ("info", "Failsafe: operator took over") in sel.notices
     assert _step(fs, {"geofence_breached": "x", "gcs_connection_lost": ""}).action is Action.RTL  # a new one: acts
-    fs = Failsafe()
+    fs = _armed()
     _step(fs, {"position_invalid": ""})  # Descend: only a mode without position ends it (the condition clears)
     assert _step(fs, {"position_invalid": ""}, changed=True).action is Action.DESCEND
     assert _step(fs, {}, changed=True, mode=Mode.ALTCTL).action is Action.NONE
@@ -70,12 +78,70 @@ def test_operator_takes_over_unless_the_action_forbids_it():
 def test_disarmed_no_action_and_px4_ux_rules():
     fs = Failsafe()
     assert _step(fs, {"gcs_connection_lost": ""}, armed=False).action is Action.NONE
+    _step(fs, {})  # arms with nothing failing
     assert _step(fs, {"battery_critical": ""}, mode=Mode.RTL).action is Action.WARN  # already returning
     assert _step(fs, {"battery_critical": ""}, mode=Mode.LAND).action is Action.WARN  # already landing
-    assert _step(Failsafe(), {"manual_control_lost": ""}, NAV_RCL_ACT=0).action is Action.RTL  # mode fallback
-    assert _step(Failsafe(), {"offboard_lost": ""}, COM_OBL_RC_ACT=0).action is Action.FALLBACK_POSCTL
-    assert _step(Failsafe(), {"geofence_breached": "x"}, GF_ACTION=0).action is Action.NONE
-    assert _step(Failsafe(), {"battery_emergency": ""}, COM_LOW_BAT_ACT=0).action is Action.WARN
+    assert _step(_armed(), {"manual_control_lost": ""}, NAV_RCL_ACT=0).action is Action.RTL  # mode fallback
+    assert _step(_armed(), {"offboard_lost": ""}, COM_OBL_RC_ACT=0).action is Action.FALLBACK_POSCTL
+    assert _step(_armed(), {"geofence_breached": "x"}, GF_ACTION=0).action is Action.NONE
+    assert _step(_armed(), {"battery_emergency": ""}, COM_LOW_BAT_ACT=0).action is Action.WARN
+
+
+DELAY = {"COM_FAIL_ACT_T": 5.0}  # PX4's default
+
+
+def test_hold_delay_then_the_action_and_no_second_delay_once_acting():
+    fs = _armed()
+    sel = _step(fs, {"gcs_connection_lost": ""}, t=1.0, **DELAY)
+    assert sel.action is Action.HOLD and sel.delayed is Action.RTL
+    assert sel.notices == (("critical", "Data link lost: switching to Return in 5 seconds"),)
+    assert _step(fs, {"gcs_connection_lost": ""}, t=5.9, **DELAY).action is Action.HOLD
+    sel = _step(fs, {"gcs_connection_lost": ""}, t=6.1, **DELAY)
+    assert sel.action is Action.RTL and sel.notices == (("critical", "Data link lost: switching to Return"),)
+    sel = _step(fs, {"gcs_connection_lost": "", "battery_emergency": ""}, t=6.2, **DELAY)
+    assert sel.action is Action.LAND and sel.delayed is Action.NONE  # escalation while acting: at once
+
+
+def test_no_delay_for_hold_disarm_terminate_mode_fallbacks_and_lost_position():
+    for failing, values, action in (({"gcs_connection_lost": ""}, {"NAV_DLL_ACT": 1}, Action.HOLD),
+                                    ({"gcs_connection_lost": ""}, {"NAV_DLL_ACT": 6}, Action.DISARM),
+                                    ({"attitude_invalid": ""}, {}, Action.TERMINATE),
+                                    ({"offboard_lost": ""}, {"COM_OBL_RC_ACT": 4}, Action.LAND),
+                                    ({"position_invalid": ""}, {}, Action.DESCEND),
+                                    ({"geofence_breached": "x"}, {"GF_ACTION": 2}, Action.HOLD)):
+        sel = _step(_armed(), failing, t=1.0, **DELAY, **values)
+        assert sel.action is action and sel.delayed is Action.NONE, failing
+
+
+def test_mode_change_during_the_delay_is_a_takeover():
+    fs = _armed()
+    assert _step(fs, {"battery_critical": ""}, t=1.0, **DELAY).delayed is Action.RTL
+    sel = _step(fs, {"battery_critical": ""}, t=2.0, changed=True, mode=Mode.POSCTL, **DELAY)
+    assert sel.action is Action.WARN and fs.user_takeover and ("info", "Failsafe: operator took over") in sel.notices
+    assert _step(fs, {"battery_critical": ""}, t=20.0, mode=Mode.POSCTL, **DELAY).action is Action.WARN
+
+
+def test_com_rcl_except_and_com_dll_except_ignore_the_loss_in_their_modes():
+    rc, dl = {"manual_control_lost": ""}, {"gcs_connection_lost": ""}
+    for mask, mode in ((1, Mode.MISSION), (2, Mode.HOLD), (2, Mode.RTL), (4, Mode.OFFBOARD)):
+        assert _step(_armed(), rc, mode=mode, COM_RCL_EXCEPT=mask).action is Action.NONE, (mask, mode)
+        assert _step(_armed(), dl, mode=mode, COM_DLL_EXCEPT=mask).action is Action.NONE, (mask, mode)
+        other = Mode.HOLD if mode is Mode.MISSION else Mode.MISSION
+        assert _step(_armed(), rc, mode=other, COM_RCL_EXCEPT=mask).action is Action.RTL, (mask, other)
+    assert _step(_armed(), rc, mode=Mode.POSCTL, COM_RCL_EXCEPT=7).action is Action.RTL  # stick modes: never
+    assert _step(_armed(), dl, mode=Mode.LAND).action is Action.NONE  # landing: the link is always ignored
+
+
+def test_what_failed_at_arming_acts_only_when_it_gets_worse_or_comes_back():
+    fs = Failsafe()
+    sel = _step(fs, {"battery_critical": "", "manual_control_lost": ""})  # arms with both (forced)
+    assert sel.action is Action.WARN and ("warning", "Critical battery level, land now") in sel.notices
+    assert _step(fs, {"battery_critical": "", "manual_control_lost": ""}).action is Action.WARN
+    assert _step(fs, {"battery_emergency": "", "manual_control_lost": ""}).action is Action.LAND  # worse: acts
+    fs = Failsafe()
+    _step(fs, {"manual_control_lost": ""})
+    assert _step(fs, {}).action is Action.NONE  # the sticks came
+    assert _step(fs, {"manual_control_lost": ""}).action is Action.RTL  # ... and went: now it counts
 
 
 # ------------------------------------------------------------------------------------------ end to end (pymavlink)
@@ -146,19 +212,23 @@ def station():
 def test_data_link_loss_returns_and_lands_and_regain_is_reported(station):
     g = station
     g.set_param("NAV_DLL_ACT", 2, is_int=True)
-    g.set_param("COM_DL_LOSS_T", 5.0)
+    g.set_param("COM_DL_LOSS_T", 5.0)  # COM_FAIL_ACT_T stays PX4's 5 s: Hold first, then Return
     g.take_off()
     g.pump(0.3)
     assert g.said("Data link lost") == 0  # heartbeats keep it alive
     g.beating = False
-    assert g.pump(5, lambda: g.said("Data link lost: switching to Return"))
+    assert g.pump(5, lambda: g.said("Data link lost: switching to Return in 5 seconds"))
     assert g.v.ap.t_s - g.v.ap.gcs_heartbeat_s >= 5.0  # COM_DL_LOSS_T in simulated time
+    lost_s = g.v.ap.t_s
+    assert g.pump(2, lambda: g.mode() == custom_mode(Mode.HOLD))
+    assert g.pump(5, lambda: "Data link lost: switching to Return" in g.texts)
+    assert g.v.ap.t_s - lost_s >= 4.8  # COM_FAIL_ACT_T of Hold (simulated), within one failsafe period
     assert g.pump(2, lambda: g.mode() == custom_mode(Mode.RTL))
     g.beating = True
     assert g.pump(3, lambda: g.said("Data link regained"))
     assert g.mode() in (custom_mode(Mode.RTL), custom_mode(Mode.HOLD))  # Return continues until a mode change
     assert g.pump(30, g.landed_disarmed)
-    assert g.said("Data link lost") == 1 and g.said("Data link regained") == 1
+    assert g.said("Data link lost") == 2 and g.said("Data link regained") == 1  # the delay, then the action
 
 
 def test_data_link_hold_then_mission_resumes(station):
@@ -179,6 +249,7 @@ def test_battery_critical_returns_then_emergency_lands(station):
     g = station
     g.set_param("BAT1_CAPACITY", 150.0)  # between flights: a new, small pack
     g.set_param("COM_LOW_BAT_ACT", 3, is_int=True)
+    g.set_param("COM_FAIL_ACT_T", 0.0)  # act at once
     g.set_param("RTL_RETURN_ALT", 30.0)  # a long climb: the emergency level comes during the return
     g.take_off()
     assert g.pump(20, lambda: g.said("Critical battery level, land now: switching to Return"))
@@ -197,6 +268,7 @@ def test_geofence_breach_holds_and_fence_status_reports_it(station):
     assert g.v.ap.goto(20.0, 0.0, -2.5, None).ok  # on its way out, then the fence comes (a gust would do the same)
     g.v.ap.geofence = Geofence((), (FenceCircle((0.0, 0.0), 8.0, True),))  # as an upload sets it (mavlink.mission)
     g.set_param("GF_ACTION", 3, is_int=True)  # Return
+    g.set_param("COM_FAIL_ACT_T", 0.0)  # at once
     assert command(g.conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_FENCE_STATUS, 100_000) == 0
     assert g.pump(10, lambda: g.said("outside the fence: switching to Return")), g.texts
     status = wait_for(g.conn, "FENCE_STATUS", 3, lambda s: s.breach_status == 1)
@@ -209,6 +281,7 @@ def test_flood_during_failsafe_does_not_stop_the_action(station):
     g = station
     g.set_param("NAV_DLL_ACT", 3, is_int=True)  # Land
     g.set_param("COM_DL_LOSS_T", 5.0)
+    g.set_param("COM_FAIL_ACT_T", 0.0)  # at once
     g.take_off()
     g.beating = False
     assert g.pump(5, lambda: g.said("Data link lost: switching to Land"))

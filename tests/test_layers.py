@@ -12,12 +12,13 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "mavquad"
 
 LAYERS: tuple[tuple[str, ...], ...] = (  # lowest first; a module may import its own layer and those below
-    ("mavquad.state", "mavquad.params", "mavquad.frames", "mavquad.geo", "mavquad.clock", "mavquad.ulog"),
+    ("mavquad.state", "mavquad.params", "mavquad.frames", "mavquad.geo", "mavquad.clock", "mavquad.ulog",
+     "mavquad.wind", "mavquad.estimator"),
     ("mavquad.models",),
     ("mavquad.control",),
-    ("mavquad.simulate", "mavquad.closed_loop", "mavquad.batch", "mavquad.experiment", "mavquad.report",
-     "mavquad.stability", "mavquad.stability_map", "mavquad.sweep"),
-    ("mavquad.autopilot", "mavquad.sensors", "mavquad.param_file"),
+    ("mavquad.simulate", "mavquad.inner_loop", "mavquad.closed_loop", "mavquad.batch", "mavquad.experiment",
+     "mavquad.report", "mavquad.stability", "mavquad.stability_map", "mavquad.sweep"),
+    ("mavquad.autopilot", "mavquad.sensors", "mavquad.sensor_noise", "mavquad.param_file"),
     ("mavquad.mavlink",),
     ("mavquad.view", "mavquad.vehicle_cli", "mavquad.demo", "mavquad.stability_cli", "mavquad.cli",
      "mavquad.__main__"),

@@ -221,6 +221,7 @@ def test_stabilized_hover_throttle_hovers_and_sticks_are_tilt(pilot):
 def test_loss_of_sticks_takes_nav_rcl_act_after_com_rc_loss_t(pilot):
     p = pilot
     _airborne(p)
+    p.set_param("COM_FAIL_ACT_T", 0.0)  # the action at once, not after PX4's Hold delay
     for action, mode in ((1, Mode.HOLD), (3, Mode.LAND), (2, Mode.RTL)):
         p.set_param("NAV_RCL_ACT", action, is_int=True)
         p.fly(0.2)

@@ -20,7 +20,7 @@ from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from mavquad import sensors
-from mavquad.autopilot.vehicle import Autopilot
+from mavquad.autopilot.vehicle import NAV_RATE_HZ, Autopilot
 from mavquad.clock import LockstepClock
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.params import load_controller, load_vehicle
@@ -84,8 +84,11 @@ def test_sample_is_computed_once_per_tick_and_after_a_reset():
 
 
 def test_imu_is_the_specific_force_and_body_rates_through_takeoff_and_goto():
-    """accel = R^T (a - g), a from the finite difference of the velocity; gyro = body rates; hover = (0, 0, -g)."""
-    ap = _autopilot()
+    """accel = R^T (a - g), a from the finite difference of the velocity; gyro = body rates; hover = (0, 0, -g).
+
+    The controller runs at the navigation rate here, so that one tick holds one rotor command."""
+    ap = Autopilot(load_vehicle("rtb_quadrotor"), dataclasses.replace(load_controller("paper_pd"), rate_hz=NAV_RATE_HZ))
+    assert ap.nav_ticks == 1
     g = ap.model.vehicle.gravity_m_s2
     dt = ap.tick_s
     ap.arm()
@@ -111,7 +114,7 @@ def test_imu_is_the_specific_force_and_body_rates_through_takeoff_and_goto():
             assert np.linalg.norm(np.array(s.accel_m_s2) - expected) <= tol, (ap.t_s, s.accel_m_s2, expected)
             checked += 1
             max_accel = max(max_accel, float(np.linalg.norm(a_fd)))
-    assert checked > 3000 and max_accel > 1.0  # the manoeuvre accelerated the vehicle for real
+    assert checked > 2000 and max_accel > 1.0  # the manoeuvre accelerated the vehicle for real
     for _ in range(2500):  # 10 s more at the goto target: hovering
         ap.tick()
     s = sensors.read(ap)

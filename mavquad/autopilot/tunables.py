@@ -151,6 +151,46 @@ TUNABLES: tuple[Tunable, ...] = (
     Tunable("COM_DL_LOSS_T", False, 10.0, 5.0, 300.0, "nav", "dl_loss_s", "no GCS heartbeat this long = link lost, s"),
     Tunable("COM_LOW_BAT_ACT", True, 0, 0, 3, "nav", "low_bat_act", "0 warn, 1 Return, 2 Land, 3 Return then Land"),
     Tunable("SYS_FAILURE_EN", True, 0, 0, 1, "nav", "failure_en", "failure injection: 0 off, 1 on"),
+    # failsafe delay and link-loss exceptions (autopilot.failsafe; PX4 names, defaults and bounds; the
+    # exception bits: 0 Mission, 1 Hold and the other auto modes, 2 Offboard, 3/4 modes this vehicle lacks)
+    Tunable("COM_FAIL_ACT_T", False, 5.0, 0.0, 25.0, "nav", "fail_act_s", "Hold this long before an action, s"),
+    Tunable("COM_RCL_EXCEPT", True, 0, 0, 31, "nav", "rcl_except", "modes ignoring manual-control loss, bits"),
+    Tunable("COM_DLL_EXCEPT", True, 0, 0, 31, "nav", "dll_except", "modes ignoring data-link loss, bits"),
+    # sensor noise (issue 11): mavquad.sensor_noise.NoiseParams (fields = these names' metadata; defaults equal);
+    # ArduPilot SITL names and units, PX4 SITL's values (docs/realism.md, "Sensors")
+    Tunable("SIM_ACC1_RND", False, 0.063, 0.0, 10.0, "noise", "acc_rnd", "accel white noise per sample, m/s^2"),
+    Tunable("SIM_GYR1_RND", False, 0.31, 0.0, 50.0, "noise", "gyr_rnd", "gyro white noise per sample, deg/s"),
+    Tunable("SIM_ACC1_BIAS_X", False, 0.0, -5.0, 5.0, "noise", "acc_bias_x", "accel initial bias x, m/s^2"),
+    Tunable("SIM_ACC1_BIAS_Y", False, 0.0, -5.0, 5.0, "noise", "acc_bias_y", "accel initial bias y, m/s^2"),
+    Tunable("SIM_ACC1_BIAS_Z", False, 0.0, -5.0, 5.0, "noise", "acc_bias_z", "accel initial bias z, m/s^2"),
+    Tunable("SIM_GYR1_BIAS_X", False, 0.0, -0.5, 0.5, "noise", "gyr_bias_x", "gyro initial bias x, rad/s"),
+    Tunable("SIM_GYR1_BIAS_Y", False, 0.0, -0.5, 0.5, "noise", "gyr_bias_y", "gyro initial bias y, rad/s"),
+    Tunable("SIM_GYR1_BIAS_Z", False, 0.0, -0.5, 0.5, "noise", "gyr_bias_z", "gyro initial bias z, rad/s"),
+    Tunable("SIM_ACC1_RWALK", False, 0.006, 0.0, 1.0, "noise", "acc_rwalk", "accel bias random walk, m/s^3/rtHz"),
+    Tunable("SIM_GYR1_RWALK", False, 3.8785e-5, 0.0, 0.1, "noise", "gyr_rwalk", "gyro bias random walk, rad/s^2/rtHz"),
+    Tunable("SIM_BARO_RND", False, 0.087, 0.0, 10.0, "noise", "baro_rnd", "baro white altitude noise, m"),
+    Tunable("SIM_BARO_DRIFT", False, 0.0, -1.0, 1.0, "noise", "baro_drift", "baro altitude drift rate, m/s"),
+    Tunable("SIM_MAG_RND", False, 20.0, 0.0, 500.0, "noise", "mag_rnd", "mag white noise per axis, mGauss"),
+    Tunable("SIM_GPS1_HZ", True, 5, 1, 20, "noise", "gps_hz", "GPS fix rate, Hz"),
+    Tunable("SIM_GPS1_LAG_MS", True, 100, 0, 1000, "noise", "gps_lag_ms", "GPS fix delivered this late, ms"),
+    Tunable("SIM_GPS1_NUMSATS", True, 10, 0, 50, "noise", "gps_numsats", "GPS satellites used; < 4: no fix"),
+    Tunable("SIM_GPS1_HNSE", False, 0.2, 0.0, 50.0, "noise", "gps_hnse", "GPS white horizontal noise per axis, m"),
+    Tunable("SIM_GPS1_NOISE", False, 0.5, 0.0, 50.0, "noise", "gps_noise", "GPS white vertical noise, m"),
+    Tunable("SIM_GPS1_VNSE", False, 0.1, 0.0, 10.0, "noise", "gps_vnse", "GPS white velocity noise per axis, m/s"),
+    Tunable("SIM_GPS1_GM_SD", False, 0.025, 0.0, 50.0, "noise", "gps_gm_sd", "GPS correlated horizontal error std, m"),
+    Tunable("SIM_GPS1_GM_TAU", False, 0.46, 0.01, 3600.0, "noise", "gps_gm_tau", "its correlation time, s"),
+    # wind (issue 11): mavquad.wind.WindParams (ArduPilot SITL names; the gust's SIM_WIND_G_* are ours), live
+    Tunable("SIM_WIND_SPD", False, 0.0, 0.0, 50.0, "wind", "wind_spd", "steady wind speed, m/s"),
+    Tunable("SIM_WIND_DIR", False, 180.0, 0.0, 360.0, "wind", "wind_dir", "direction the wind comes FROM, deg"),
+    Tunable("SIM_WIND_DIR_Z", False, 0.0, -90.0, 90.0, "wind", "wind_dir_z", "wind elevation, deg; +90 updraft"),
+    Tunable("SIM_WIND_TURB", False, 0.0, 0.0, 20.0, "wind", "wind_turb", "Dryden sigma_u at 20 ft, m/s; 0 off"),
+    Tunable("SIM_WIND_T", True, 1, 0, 2, "wind", "wind_t", "wind profile: 0 sqrt below T_ALT, 1 none, 2 linear"),
+    Tunable("SIM_WIND_T_ALT", False, 60.0, 1.0, 1000.0, "wind", "wind_t_alt", "profile full-wind height, m"),
+    Tunable("SIM_WIND_T_COEF", False, 0.01, -1.0, 1.0, "wind", "wind_t_coef", "linear profile slope, (m/s)/m"),
+    Tunable("SIM_WIND_G_SPD", False, 0.0, 0.0, 50.0, "wind", "wind_g_spd", "1-cosine gust peak, m/s; 0 off"),
+    Tunable("SIM_WIND_G_DIR", False, 180.0, 0.0, 360.0, "wind", "wind_g_dir", "direction the gust comes FROM, deg"),
+    Tunable("SIM_WIND_G_T0", False, 0.0, 0.0, 1.0e6, "wind", "wind_g_t0", "gust start, simulated time, s"),
+    Tunable("SIM_WIND_G_DUR", False, 2.0, 0.1, 600.0, "wind", "wind_g_dur", "gust length, s"),
 )
 
 _BY_NAME = {t.name: t for t in TUNABLES}

@@ -13,10 +13,9 @@ from __future__ import annotations
 import math
 from collections import deque
 
-import numpy as np
-
 from mavquad.autopilot import airframe
 from mavquad.autopilot.battery import BATTERY_GROUPS, PACK, Battery, BatteryParams, ChargeState
+from mavquad.autopilot.estimation import Estimation
 from mavquad.autopilot.failsafe import Action, Failsafe
 from mavquad.autopilot.failures import Failures, Unit
 from mavquad.autopilot.geofence import Geofence, RallyPoint, mission_violation, rtl_destination
@@ -25,20 +24,25 @@ from mavquad.autopilot.mission import MissionItem, Nav
 from mavquad.autopilot.modes import OK, Landed, MissionState, Mode, Outcome, Verdict, denied
 from mavquad.autopilot.navigator import Limits, PathFollower
 from mavquad.autopilot.tasks import TASKS, FlightTask
-from mavquad.autopilot.tunables import TunableError, by_name
-from mavquad.control.controllers import build_controller
+from mavquad.autopilot.tunables import TUNABLES, TunableError, by_name
+from mavquad.control.controllers import PaperPD, build_controller, setpoint_into
 from mavquad.control.reference import ControlSetpoint, Setpoint, wrap_pi
+from mavquad.estimator import EstimatorParams
 from mavquad.geo import GeoOrigin
-from mavquad.models import ModelOptions, build_model
+from mavquad.inner_loop import CMD_CONTROL, CMD_FIXED, LAW_CASCADE, LAW_PAPER_PD, ControlRows, step
+from mavquad.models import ModelOptions, build_model, kernels
 from mavquad.params import ControllerParams, VehicleParams
-from mavquad.simulate import EndReason, Flight
+from mavquad.sensor_noise import NoiseParams
+from mavquad.simulate import STATUS_END, EndReason, Flight
 from mavquad.state import FloatArray, hover_state
+from mavquad.wind import WindField, WindParams
 
 __all__ = ["Autopilot"]
 
 LANDED_CONFIRM_S = 0.3  # on the ground this long while descending = landed
 IDLE_FRACTION = 0.3  # armed on the ground: rotors at this fraction of the hover speed
 BELOW_GROUND_M = 1.0  # landing setpoint goes this far below the ground so that contact is firm
+NAV_RATE_HZ = 125.0  # the outer loop (navigation, modes, landing; Python), a whole number of controller samples
 BATTERY_PERIOD_S = 0.02  # the battery is drained with the rotor power sampled this often (simulated s)
 FAILSAFE_PERIOD_S = 0.1  # failsafe conditions evaluated this often (simulated s), and at once on input loss
 _NO_POSITION_MODES = (Mode.ALTCTL, Mode.STABILIZED)  # the modes that fly without a position estimate
@@ -55,7 +59,8 @@ class Autopilot:
     """One simulated quadrotor and its autopilot, stepped on simulation time."""
 
     def __init__(self, vehicle: VehicleParams, controller: ControllerParams, model: str = "full",
-                 home: GeoOrigin | None = None, *, dt_s: float = 1e-3, options: ModelOptions | None = None) -> None:
+                 home: GeoOrigin | None = None, *, dt_s: float = 1e-3, options: ModelOptions | None = None,
+                 seed: int = 0, estimation: bool = False) -> None:
         self.home = home or GeoOrigin(47.397742, 8.545594, 488.0)
         self.dt_s = dt_s
         self._vehicle = vehicle
@@ -94,7 +99,16 @@ class Autopilot:
         self._user_task: FlightTask | None = None  # ... and its task, whose input loss is a condition
         self._fs_mode = Mode.HOLD  # the mode after the failsafe's last look: any other is someone else's change
         self._fs_next_s = 0.0
+        self.seed = seed  # the run's random seed (wind turbulence); a fleet gives vehicle i seed + i
+        self.wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the air's velocity at the vehicle now
+        self._wind: WindField | None = None
         self._build(hover_state())
+        self._retune_wind()
+        self.estimation: Estimation | None = None  # noisy sensors and the estimator; None: exact, the truth
+        if estimation:
+            self.estimation = Estimation(NoiseParams.from_values(self.values), EstimatorParams(), seed, self.home)
+            self.estimation.reset(self.flight.x)
+        self._estimate_flagged = ""  # the estimator fault already announced
         self._reset_navigation()
 
     # ----------------------------------------------------------------- construction
@@ -104,16 +118,40 @@ class Autopilot:
         self.controller = build_controller(cparams, vehicle)
         every = 1 if cparams.rate_hz <= 0 else max(1, round(1 / (cparams.rate_hz * self.dt_s)))
         old = getattr(self, "flight", None)
-        self.flight = Flight(self.model, self._rotor_command, x, self.dt_s, every)
-        self._tick_s = self.flight.tick_s
+        self.flight = Flight(self.model, self.controller, x, self.dt_s, every)
+        self._nav_ticks = max(1, round(1.0 / (NAV_RATE_HZ * self.flight.tick_s)))
+        self._tick_s = self.flight.tick_s * self._nav_ticks
         self._battery_every = max(1, round(BATTERY_PERIOD_S / self._tick_s))
         self._battery_ticks = 0
         if old is not None:
             self.flight.steps, self.flight.t_s = old.steps, old.t_s
         self._k_rotor = vehicle.rotor.torque_factor
         self._weight_n = vehicle.mass_kg * vehicle.gravity_m_s2
-        self._stopped = np.zeros(4)  # disarmed: one array, not one per tick
         self._idle = self.model.spins * IDLE_FRACTION * vehicle.hover_rotor_speed_rad_s()
+        rows = getattr(self, "_rows", None)
+        self._bind(rows if rows is not None else ControlRows(1), getattr(self, "_row", 0))
+
+    def _bind(self, rows: ControlRows, i: int) -> None:
+        """Fly from row ``i`` of ``rows`` (its own rows, or a fleet's): the law, model and contact go in once."""
+        self._rows, self._row = rows, i
+        k = self.controller.constants
+        rows.law[i] = LAW_PAPER_PD if isinstance(self.controller, PaperPD) else LAW_CASCADE
+        rows.k[i, :] = 0.0
+        rows.k[i, :len(k)] = k
+        rows.kind[i] = self.model.kind
+        rows.plant[i] = self.model.plant
+        rows.contact[i] = self.flight.contact
+        rows.x[i] = self.flight.x
+        rows.on_ground[i] = self.flight.on_ground
+        self._x_row = None
+        self._plant_row_of = self.model.plant
+        self._nav_of: FloatArray | None = None
+        self._nav_list: list[float] = []
+
+    @property
+    def nav_ticks(self) -> int:
+        """Controller samples per :meth:`tick` (one navigation period)."""
+        return self._nav_ticks
 
     def _reset_navigation(self) -> None:
         x = self.flight.x
@@ -161,7 +199,22 @@ class Autopilot:
 
     @property
     def x(self) -> FloatArray:
+        """The state the autopilot knows (``mavquad.state`` layout): its estimate, or the truth with exact sensors."""
+        return self.flight.x if self.estimation is None else self.estimation.state
+
+    @property
+    def truth(self) -> FloatArray:
+        """The true state of the physics (``mavquad.state`` layout)."""
         return self.flight.x
+
+    @property
+    def nav_state(self) -> list[float]:
+        """The state as the vehicle knows it (:attr:`x`) as plain floats, for telemetry (the MAVLink
+        builders do scalar arithmetic on it)."""
+        x = self.x
+        if x is not self._nav_of:
+            self._nav_of, self._nav_list = x, x.tolist()
+        return self._nav_list
 
     @property
     def landed(self) -> Landed:
@@ -220,8 +273,9 @@ class Autopilot:
             return denied(f"Arming denied: vehicle crashed ({self.crashed.value}); reboot to reset")
         if self.in_air and not force:
             return denied("Arming denied: not on the ground")
-        if self.battery.remaining <= 0.05 and not force:
-            return denied("Arming denied: battery empty")
+        charge = self.failures.battery(self.battery).charge_state  # what the battery monitor reports
+        if charge in (ChargeState.CRITICAL, ChargeState.EMERGENCY) and not force:
+            return denied(f"Arming denied: battery level {charge.value}")  # PX4's batteryCheck: critical or worse
         if self.terminated:
             return denied("Arming denied: flight terminated; reboot to reset")
         failed = [u.value for u in (Unit.GYRO, Unit.ACCEL, Unit.GPS) if self.failures.off(u)]
@@ -234,6 +288,8 @@ class Autopilot:
         self._landed_time = None
         self.flight_number += 1
         self.armed_at_s, self.takeoff_at_s = self.t_s, None
+        if charge is ChargeState.LOW:
+            self._say("Low battery level", "warning")  # PX4 arms at LOW with a warning
         self._say("Armed")
         return OK
 
@@ -485,6 +541,13 @@ class Autopilot:
         old = self.values[name]
         self.values[name] = value
         self._values_version += 1
+        if t.group == "wind" and value != old:
+            try:
+                self._retune_wind()
+            except ValueError as exc:  # a combination WindParams refuses: the old value stays
+                self.values[name] = old
+                self._retune_wind()
+                raise TunableError("range", f"{name}: {exc}") from None
         if t.group in BATTERY_GROUPS and value != old:
             self.battery = self.battery.retuned(self.values, pack_changed=t.group == PACK)
         if t.group in ("airframe", "paper_pd", "cascade") and value != old:
@@ -510,16 +573,27 @@ class Autopilot:
         self.battery = Battery(self.battery.params)
         self._build(hover_state())
         self.flight.t_s, self.flight.steps = t, steps
+        if self.estimation is not None:
+            self.estimation.reset(self.flight.x)
+            self._estimate_flagged = ""
         self._reset_navigation()
         self._say("Rebooted: on the ground at home")
 
     # ----------------------------------------------------------------- stepping
-    def _rotor_command(self, x: FloatArray, sp: ControlSetpoint) -> FloatArray:
-        if not self.armed or self.terminated:
-            return self._stopped
-        w = self._idle if self.flight.on_ground and not self._wants_air else self.controller(x, sp)
+    def _write_command(self) -> None:
+        """This period's control row: the setpoint the law tracks, or the rotors held (disarmed, idle)."""
+        rows, i = self._rows, self._row
         mask = self.failures.motor_mask  # an injected motor failure: that rotor produces nothing
-        return w if mask is None else w * mask
+        if not self.armed or self.terminated:
+            rows.command[i] = CMD_FIXED
+            rows.w_fixed[i] = 0.0
+        elif self.flight.on_ground and not self._wants_air:
+            rows.command[i] = CMD_FIXED
+            rows.w_fixed[i] = self._idle if mask is None else self._idle * mask
+        else:
+            rows.command[i] = CMD_CONTROL
+            rows.mode[i] = setpoint_into(self._sp, rows.sp[i])
+        rows.mask[i] = 1.0 if mask is None else mask
 
     def _navigate(self, dt: float) -> None:
         task = self._task
@@ -554,8 +628,9 @@ class Autopilot:
         task = self._user_task
         if task is not None and task.input_lost(self) is not None:
             out["offboard_lost" if task.mode is Mode.OFFBOARD else "manual_control_lost"] = ""
-        if (self.gcs_heartbeat_s is not None and self.t_s - self.gcs_heartbeat_s > v["COM_DL_LOSS_T"]
-                and self._user_mode is not Mode.LAND):  # PX4 ignores the link while landing
+        if self.manual_in.age_s(self.t_s) > v["COM_RC_LOSS_T"]:  # in every mode, as PX4 (COM_RCL_EXCEPT)
+            out["manual_control_lost"] = ""
+        if self.gcs_heartbeat_s is not None and self.t_s - self.gcs_heartbeat_s > v["COM_DL_LOSS_T"]:
             out["gcs_connection_lost"] = ""
         state = f.battery(self.battery).charge_state
         if state is not ChargeState.OK:
@@ -571,17 +646,37 @@ class Autopilot:
             out["position_invalid"] = ""
         if f.off(Unit.GYRO) or f.off(Unit.ACCEL):
             out["attitude_invalid"] = ""
+        if self.estimation is not None:
+            self._estimator_conditions(out)
         return out
+
+    def _estimator_conditions(self, out: dict[str, str]) -> None:
+        """A diverged estimate is an invalid attitude, one without GPS an invalid position; each said once."""
+        assert self.estimation is not None
+        h = self.estimation.health
+        if h.diverged:
+            out["attitude_invalid"] = h.reason
+        elif h.no_gps and self._user_mode not in _NO_POSITION_MODES:
+            out["position_invalid"] = h.reason
+        fault = "diverged" if h.diverged else "no GPS" if h.no_gps else ""
+        if fault != self._estimate_flagged:
+            if fault:
+                self._say(f"Estimator {fault}: {h.reason}", "critical" if h.diverged else "warning")
+            else:
+                self._say("Estimator healthy again", "info")
+            self._estimate_flagged = fault
 
     def _failsafe_tick(self) -> None:
         """Evaluate the conditions, let the failsafe arbitrate, apply its action (or resume the operator's mode)."""
         self._fs_next_s = self.t_s + FAILSAFE_PERIOD_S
         changed = self.mode is not self._fs_mode  # changed by the operator (or the navigator), not by us
+        if changed and self.mode is Mode.HOLD and self._landed_time is not None:
+            changed = False  # the land detector's Hold on touchdown is no operator takeover
         if changed:
             self._user_mode, self._user_task = self.mode, self._task
         before = self.failsafe.action
-        sel = self.failsafe.update(self._conditions(), self.values, armed=self.armed, mode_changed=changed,
-                                   user_mode=self._user_mode)
+        sel = self.failsafe.update(self._conditions(), self.values, t_s=self.t_s, armed=self.armed,
+                                   mode_changed=changed, user_mode=self._user_mode)
         for severity, text in sel.notices:
             self._say(text, severity)
         action = sel.action
@@ -592,8 +687,8 @@ class Autopilot:
         elif action is Action.DISARM and self.armed and self.flight.on_ground:
             self.disarm(force=True)
         elif action > Action.WARN and (action is not before or changed):
-            for mode in _ACTION_MODES[action]:
-                if self.mode is mode or self.set_mode(mode).ok:
+            for mode in _ACTION_MODES[action]:  # Hold again even in Hold: it stops a goto where the vehicle is
+                if (self.mode is mode and mode is not Mode.HOLD) or self.set_mode(mode).ok:
                     break
         elif before > Action.WARN >= action and not changed and self.armed and self.mode is not self._user_mode:
             self.set_mode(self._user_mode)  # the condition cleared: back to what the operator flew (PX4)
@@ -638,25 +733,86 @@ class Autopilot:
         """Simulated seconds per :meth:`tick` (one controller period)."""
         return self._tick_s
 
-    def tick(self) -> None:
-        """Advance one controller period: navigation, control, physics, battery, landing logic."""
+    def _retune_wind(self) -> None:
+        """The wind field of the SIM_WIND_* parameters (None in calm air: the physics then sees exactly 0)."""
+        params = WindParams(**{t.field: self.values[t.name] for t in TUNABLES if t.group == "wind"},
+                            seed=self.seed)
+        self._wind = None if params.calm else WindField(params)
+        if self._wind is None:
+            self._set_wind((0.0, 0.0, 0.0))
+
+    def _set_wind(self, wind: tuple[float, float, float]) -> None:
+        """The air velocity the physics uses for the next period (the plant's wind slots, here and in the row)."""
+        self.wind_ned = wind
+        self.model.plant[kernels.WIND:kernels.WIND + 3] = wind
+        self._rows.plant[self._row, kernels.WIND:kernels.WIND + 3] = wind
+
+    def prepare_tick(self) -> None:
+        """The outer loop's first half: navigation, then this vehicle's control row for :func:`inner_loop.step`."""
+        rows, i = self._rows, self._row
         if self.crashed is not None:
-            self.flight.steps += self.flight.controller_every
-            self.flight.t_s = self.flight.steps * self.dt_s
+            rows.active[i] = False
             return
-        self._navigate(self.tick_s)
-        end = self.flight.tick(self._sp)
-        if self.takeoff_at_s is None and self.armed and not self.flight.on_ground:
+        rows.active[i] = True
+        if self._wind is not None:  # sampled along the path once per period, held over it
+            self._set_wind(self._wind.sample(self.t_s, self.flight.x[:3].tolist(), self.flight.x[6:9].tolist(),
+                                             self._tick_s))
+        est = self.estimation
+        if est is not None:
+            est.step(self, self._tick_s, gps_on=not self.failures.off(Unit.GPS))
+            error = est.state - self.flight.x
+            error[5] = wrap_pi(error[5])
+            rows.error[i] = error
+            rows.estimate[i] = 1
+        self._navigate(self._tick_s)
+        self._write_command()
+        if self.flight.x is not self._x_row:  # set from outside (reboot, rebuild): the row follows
+            rows.x[i] = self.flight.x
+        rows.on_ground[i] = self.flight.on_ground
+        plant = self.model.plant
+        if plant is not self._plant_row_of:
+            rows.plant[i] = plant
+            self._plant_row_of = plant
+
+    def finish_tick(self) -> None:
+        """The outer loop's second half: take the row's new state, then battery, landing and failsafe logic."""
+        rows, i, flight = self._rows, self._row, self.flight
+        if self.crashed is not None:
+            flight.steps += flight.controller_every * self._nav_ticks
+            flight.t_s = flight.steps * self.dt_s
+            return
+        self._x_row = flight.x = rows.x[i].copy()
+        flight.w = rows.w[i].copy()
+        flight.on_ground = bool(rows.on_ground[i])
+        flight.steps += int(rows.taken[i])
+        flight.t_s = flight.steps * self.dt_s
+        status = int(rows.status[i])
+        end = None if status == kernels.STATUS_OK else STATUS_END[status]
+        if self.takeoff_at_s is None and self.armed and not flight.on_ground:
             self.takeoff_at_s = self.t_s
         if self._battery_ticks == 0:  # the pack changes slowly: drained for the next ~20 ms at today's power
             self.battery.drain(self.rotor_power_w() if self.armed else 0.0, self._battery_every * self.tick_s)
         self._battery_ticks = (self._battery_ticks + 1) % self._battery_every
         if end is not None:
-            self.crashed = end
-            self.armed, self.armed_at_s = False, None
-            self._wants_air = False
-            self._say(f"Vehicle crashed: {end.value} at t = {self.t_s:.2f} s", "critical")
+            self._crash(end, end.value)
             return
         self._update_landing()
         if self.t_s >= self._fs_next_s:
             self._failsafe_tick()
+
+    def crash_collision(self, detail: str) -> None:
+        """Another vehicle hit this one (``autopilot.fleet``): the flight ends as a crash, rotors stopped."""
+        if self.crashed is None:
+            self._crash(EndReason.CRASH_COLLISION, detail)
+
+    def _crash(self, end: EndReason, detail: str) -> None:
+        self.flight.end = self.crashed = end
+        self.armed, self.armed_at_s = False, None
+        self._wants_air = False
+        self._say(f"Vehicle crashed: {detail} at t = {self.t_s:.2f} s", "critical")
+
+    def tick(self) -> None:
+        """Advance one navigation period: navigation, ``nav_ticks`` controller samples and their physics, logic."""
+        self.prepare_tick()
+        step(self._rows, self.dt_s, self.flight.controller_every, self._nav_ticks)
+        self.finish_tick()

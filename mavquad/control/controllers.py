@@ -28,7 +28,9 @@ from mavquad.control.reference import AttitudeSetpoint, ControlSetpoint, RateSet
 from mavquad.params import CascadeGains, ControllerParams, PaperPDGains, VehicleParams
 from mavquad.state import FloatArray
 
-__all__ = ["Cascade", "Controller", "PaperPD", "build_controller"]
+__all__ = ["SETPOINT_SLOTS", "Cascade", "Controller", "PaperPD", "build_controller", "setpoint_into"]
+
+SETPOINT_SLOTS = 11  # the longest setpoint vector (SP_POSITION)
 
 
 class Controller(Protocol):
@@ -46,15 +48,24 @@ class Controller(Protocol):
         ...
 
 
+def setpoint_into(sp: ControlSetpoint, out: FloatArray) -> int:
+    """Write ``sp`` into ``out`` (at least ``SETPOINT_SLOTS`` long) in the kernels' layout; returns its mode."""
+    if isinstance(sp, Setpoint):
+        out[:SETPOINT_SLOTS] = (*sp.pos_ned, *sp.vel_ned, sp.yaw_rad, sp.yaw_rate_rad_s, *sp.acc_ned)
+        return ck.SP_POSITION
+    if isinstance(sp, AttitudeSetpoint):
+        out[:7] = (sp.roll_rad, sp.pitch_rad, sp.yaw_rad, *sp.rate_frd, sp.thrust_n)
+        return ck.SP_ATTITUDE
+    if isinstance(sp, RateSetpoint):
+        out[:4] = (*sp.rate_frd, sp.thrust_n)
+        return ck.SP_RATE
+    raise TypeError(f"not a control setpoint: {type(sp).__name__}")
+
+
 def _sp_vector(sp: ControlSetpoint) -> tuple[int, FloatArray]:
     """The kernels' mode and setpoint vector for ``sp`` (layouts in ``control.kernels``)."""
-    if isinstance(sp, Setpoint):
-        return ck.SP_POSITION, np.array([*sp.pos_ned, *sp.vel_ned, sp.yaw_rad, sp.yaw_rate_rad_s, *sp.acc_ned])
-    if isinstance(sp, AttitudeSetpoint):
-        return ck.SP_ATTITUDE, np.array([sp.roll_rad, sp.pitch_rad, sp.yaw_rad, *sp.rate_frd, sp.thrust_n])
-    if isinstance(sp, RateSetpoint):
-        return ck.SP_RATE, np.array([*sp.rate_frd, sp.thrust_n])
-    raise TypeError(f"not a control setpoint: {type(sp).__name__}")
+    vector = np.zeros(SETPOINT_SLOTS)
+    return setpoint_into(sp, vector), vector
 
 
 def _mixer_slots(m: Mixer) -> list[float]:
@@ -76,6 +87,11 @@ class _Mixed:
     @staticmethod
     def _law_mixed(x: FloatArray, mode: int, sp: FloatArray, k: FloatArray) -> FloatArray:
         raise NotImplementedError
+
+    @property
+    def constants(self) -> FloatArray:
+        """The law's constant vector (gains, vehicle constants, mixer), as its kernel reads it."""
+        return self._k
 
     def demand(self, x: FloatArray, sp: ControlSetpoint) -> tuple[FloatArray, float]:
         mx, my, mz, thrust = self._law(x, *_sp_vector(sp), self._k)

@@ -9,7 +9,10 @@ flushed and closed then. Logs are served by :class:`mavquad.mavlink.log_protocol
 
 The per-tick cost is one comparison: :meth:`FlightLog.on_sim_tick` returns unless simulated time has
 reached the next due sample (or, while not logging, the next look at the arming state, at 50 Hz).
-The recorded state is the true state (no estimator): valid flags are always set.
+The recorded state is what the autopilot knows (``ap.x``): its estimate when it flies on the
+estimator (``mavquad sim --noise on``), with the valid flags of the estimate's health, and then the
+truth beside it in PX4 SITL's ``*_groundtruth`` topics (same layouts, same intervals); with exact
+sensors the state is the truth, every valid flag is set and no groundtruth topic is written.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from mavquad.ulog import Topic, ULogWriter
 if TYPE_CHECKING:
     from mavquad.mavlink.server import VehicleServer
 
-__all__ = ["NAV_STATE", "SCHEDULE", "TOPICS", "FlightLog"]
+__all__ = ["GROUNDTRUTH", "NAV_STATE", "SCHEDULE", "TOPICS", "FlightLog"]
 
 log = logging.getLogger("mavquad.vehicle")
 
@@ -55,7 +58,7 @@ NAV_STATE: dict[Mode, int] = {
 }
 
 # PX4's msg/*.msg fields that this vehicle has, in .msg order (mavquad.ulog lays them out as PX4 does)
-LOCAL_POSITION = Topic("vehicle_local_position", (
+_LOCAL_POSITION_FIELDS = (
     ("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"),
     ("bool", "xy_valid"), ("bool", "z_valid"), ("bool", "v_xy_valid"), ("bool", "v_z_valid"),
     ("float", "x"), ("float", "y"), ("float", "z"),
@@ -63,14 +66,16 @@ LOCAL_POSITION = Topic("vehicle_local_position", (
     ("float", "ax"), ("float", "ay"), ("float", "az"),
     ("float", "heading"), ("bool", "heading_good_for_control"),
     ("bool", "xy_global"), ("bool", "z_global"), ("uint64_t", "ref_timestamp"),
-    ("double", "ref_lat"), ("double", "ref_lon"), ("float", "ref_alt")))
-GLOBAL_POSITION = Topic("vehicle_global_position", (
+    ("double", "ref_lat"), ("double", "ref_lon"), ("float", "ref_alt"))
+LOCAL_POSITION = Topic("vehicle_local_position", _LOCAL_POSITION_FIELDS)
+_GLOBAL_POSITION_FIELDS = (
     ("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("double", "lat"), ("double", "lon"),
-    ("float", "alt"), ("bool", "lat_lon_valid"), ("bool", "alt_valid")))
-ATTITUDE = Topic("vehicle_attitude", (
-    ("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[4]", "q")))
-ANGULAR_VELOCITY = Topic("vehicle_angular_velocity", (
-    ("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[3]", "xyz")))
+    ("float", "alt"), ("bool", "lat_lon_valid"), ("bool", "alt_valid"))
+GLOBAL_POSITION = Topic("vehicle_global_position", _GLOBAL_POSITION_FIELDS)
+_ATTITUDE_FIELDS = (("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[4]", "q"))
+ATTITUDE = Topic("vehicle_attitude", _ATTITUDE_FIELDS)
+_ANGULAR_VELOCITY_FIELDS = (("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[3]", "xyz"))
+ANGULAR_VELOCITY = Topic("vehicle_angular_velocity", _ANGULAR_VELOCITY_FIELDS)
 ACTUATOR_OUTPUTS = Topic("actuator_outputs", (
     ("uint64_t", "timestamp"), ("uint32_t", "noutputs"), ("float[16]", "output")))
 BATTERY_STATUS = Topic("battery_status", (
@@ -85,6 +90,11 @@ LOCAL_POSITION_SETPOINT = Topic("vehicle_local_position_setpoint", (
     ("float", "vx"), ("float", "vy"), ("float", "vz")))
 TOPICS = (LOCAL_POSITION, GLOBAL_POSITION, ATTITUDE, ANGULAR_VELOCITY, ACTUATOR_OUTPUTS, BATTERY_STATUS,
           VEHICLE_STATUS, LOCAL_POSITION_SETPOINT)
+# the truth beside the estimate (PX4 SITL's names): estimate topic -> its groundtruth twin
+GROUNDTRUTH: dict[str, Topic] = {
+    t.name: Topic(f"{t.name}_groundtruth", fields) for t, fields in (
+        (LOCAL_POSITION, _LOCAL_POSITION_FIELDS), (GLOBAL_POSITION, _GLOBAL_POSITION_FIELDS),
+        (ATTITUDE, _ATTITUDE_FIELDS), (ANGULAR_VELOCITY, _ANGULAR_VELOCITY_FIELDS))}
 
 # simulated milliseconds between samples: PX4's default logger intervals (logged_topics.cpp), but angular
 # velocity with the attitude (PX4: 20 ms), which keeps every sample on a 50 ms grid and logging at a few
@@ -122,7 +132,9 @@ class _Recorder:
         self.sysid, self.compid = srv.link.sysid, srv.link.compid
         ap = self.ap
         t = ap.t_s
-        self.writer = ULogWriter(file, time_usec(t), TOPICS, _info(), _params(ap))
+        truth = ap.estimation is not None  # flying on the estimate: the truth goes beside it
+        topics = TOPICS + tuple(GROUNDTRUTH.values()) if truth else TOPICS
+        self.writer = ULogWriter(file, time_usec(t), topics, _info(), _params(ap))
         self.finished = False
         build: dict[str, Callable[[int, list[float]], tuple[object, ...]]] = {
             "vehicle_local_position": self._local_position, "vehicle_global_position": self._global_position,
@@ -130,29 +142,56 @@ class _Recorder:
             "actuator_outputs": self._actuator_outputs, "battery_status": self._battery_status,
             "vehicle_status": self._vehicle_status, "vehicle_local_position_setpoint": self._setpoint}
         self._build = [build[topic.name] for topic in TOPICS]
-        self._emit = [self.writer.emitter(i) for i in range(len(TOPICS))]
+        self._emit = [self.writer.emitter(i) for i in range(len(topics))]
+        truth_build: dict[str, Callable[[int, list[float]], tuple[object, ...]]] = {
+            "vehicle_local_position": self._true_local_position, "vehicle_global_position": self._true_global_position,
+            "vehicle_attitude": self._attitude, "vehicle_angular_velocity": self._angular_velocity}
+        # estimate topic index -> (its groundtruth topic index, builder)
+        names = [t.name for t in TOPICS]
+        self._truth = {names.index(name): (len(TOPICS) + k, truth_build[name])
+                       for k, name in enumerate(GROUNDTRUTH)} if truth else {}
         self._t0 = t
         self._step = 0  # of STEP_MS since the log opened: CYCLE[self._step % len(CYCLE)] is due next
         self._armed, self._mode = ap.armed, ap.mode
         self._mode_since_us = time_usec(t)
-        self._last_vel: tuple[float, float, float, float] = (t, float(ap.x[6]), float(ap.x[7]), float(ap.x[8]))
+        # (t, vx, vy, vz) of the last local position sample: of the estimate [0] and of the truth [1]
+        self._last_vel = [(t, float(x[6]), float(x[7]), float(x[8])) for x in (ap.x, ap.truth)]
 
     # ------------------------------------------------------------------ samples (values in .msg order)
-    def _local_position(self, t_us: int, x: list[float]) -> tuple[object, ...]:
+    def _valid(self) -> tuple[bool, bool]:
+        """(horizontal, vertical) validity of the known state: a diverged estimate has neither, one without
+        GPS no horizontal position or velocity (PX4's xy_valid / v_xy_valid); the truth has both."""
+        est = self.ap.estimation
+        if est is None:
+            return True, True
+        h = est.health
+        return not (h.diverged or h.no_gps), not h.diverged
+
+    def _local_position(self, t_us: int, x: list[float], source: int = 0,
+                        valid: tuple[bool, bool] | None = None) -> tuple[object, ...]:
+        """``source`` 0: the estimate, 1: the truth (each keeps its own last velocity for the acceleration)."""
         ap = self.ap
         t, vx, vy, vz = ap.t_s, x[6], x[7], x[8]
-        t0, vx0, vy0, vz0 = self._last_vel
+        t0, vx0, vy0, vz0 = self._last_vel[source]
         dt = t - t0
         ax, ay, az = ((vx - vx0) / dt, (vy - vy0) / dt, (vz - vz0) / dt) if dt > 0 else (0.0, 0.0, 0.0)
-        self._last_vel = (t, vx, vy, vz)
+        self._last_vel[source] = (t, vx, vy, vz)
         home = ap.home
-        return (t_us, t_us, True, True, True, True, x[0], x[1], x[2], vx, vy, vz, vz, ax, ay, az,
-                math.remainder(x[5], 2 * math.pi), True, True, True, 0, home.lat_deg, home.lon_deg, home.alt_m)
+        xy, z = self._valid() if valid is None else valid
+        return (t_us, t_us, xy, z, xy, z, x[0], x[1], x[2], vx, vy, vz, vz, ax, ay, az,
+                math.remainder(x[5], 2 * math.pi), z, xy, z, 0, home.lat_deg, home.lon_deg, home.alt_m)
 
-    def _global_position(self, t_us: int, x: list[float]) -> tuple[object, ...]:
+    def _true_local_position(self, t_us: int, x: list[float]) -> tuple[object, ...]:
+        return self._local_position(t_us, x, 1, (True, True))
+
+    def _global_position(self, t_us: int, x: list[float], valid: tuple[bool, bool] | None = None) -> tuple[object, ...]:
         ap = self.ap
         lat, lon = ap.home.to_global(x[0], x[1])
-        return (t_us, t_us, lat, lon, ap.home.alt_m - x[2], True, True)
+        xy, z = self._valid() if valid is None else valid
+        return (t_us, t_us, lat, lon, ap.home.alt_m - x[2], xy, z)
+
+    def _true_global_position(self, t_us: int, x: list[float]) -> tuple[object, ...]:
+        return self._global_position(t_us, x, (True, True))
 
     def _attitude(self, t_us: int, x: list[float]) -> tuple[object, ...]:
         return (t_us, t_us, *quaternion(x[3], x[4], x[5]))
@@ -208,9 +247,13 @@ class _Recorder:
             self._armed = ap.armed
             if _STATUS_ID not in topics:
                 topics = (*topics, _STATUS_ID)
-        x, emit, build = ap.x.tolist(), self._emit, self._build
+        x, emit, build, truth = ap.x.tolist(), self._emit, self._build, self._truth
+        true_x = ap.truth.tolist() if truth else x
         for i in topics:
             emit[i](build[i](t_us, x))
+            twin = truth.get(i)
+            if twin is not None:
+                emit[twin[0]](twin[1](t_us, true_x))
         if sync:
             self.writer.sync()
         return t0 + step * step_s

@@ -6,7 +6,9 @@ framing, MAVLink 1 frames, messages targeted at another system and, with a signi
 correctly signed with it (``signing.py``). Peers are the ``--out``
 addresses plus every address that sent a valid message (MAVSDK ``udpout://``, MAVProxy, a second
 GCS); a learned peer silent for ``PEER_TIMEOUT_S`` of wall time is dropped. Outbound messages are
-packed once and sent to every peer.
+packed once (``fastpack``: pymavlink's bytes and sequence numbers, without its per-message Python)
+and sent to every peer. The pymavlink encoder builds the messages and keeps the sequence number
+and the signing state; it never writes a frame itself.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import BinaryIO
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavquad.mavlink import fastpack
 from mavquad.mavlink.signing import REJECTED_REASON, Signing, SigningParser
 
 __all__ = ["Address", "Handler", "Inbound", "MavLink", "mavlink2"]
@@ -31,6 +34,7 @@ Address = tuple[str, int]
 Handler = Callable[[mavlink2.MAVLink_message, Address], None]  # what a service registers per message type
 PEER_TIMEOUT_S = 10.0
 MAX_DATAGRAMS_PER_POLL = 2000
+_TLOG_TIME = struct.Struct(">Q")  # a tlog record: wall time in µs since the Unix epoch, then the frame
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,16 +43,6 @@ class Inbound:
 
     msg: mavlink2.MAVLink_message
     addr: Address
-
-
-class _Sink:
-    """File-like target for pymavlink's encoder: keeps the last packed frame."""
-
-    def __init__(self) -> None:
-        self.frame = b""
-
-    def write(self, data: bytes) -> None:
-        self.frame = bytes(data)
 
 
 @dataclass
@@ -70,8 +64,7 @@ class MavLink:
         self.sock.bind((self.bind_host, self.port))
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
-        self._sink = _Sink()
-        self.encoder = mavlink2.MAVLink(self._sink, srcSystem=self.sysid, srcComponent=self.compid)
+        self.encoder = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)  # fastpack sends
         self._parser = SigningParser(None, srcSystem=self.sysid, srcComponent=self.compid)
         self._parser.robust_parsing = True
         self.signing = Signing(self.encoder, self._parser, self.stats)
@@ -101,19 +94,20 @@ class MavLink:
         """Pack ``msg`` once (signed, with a key) and send it to ``to`` or to every peer."""
         if self.signing.active:
             self.signing.stamp(wall_unix_s)
-        self.encoder.send(msg)
-        frame = self._sink.frame
+        frame = fastpack.frame(msg, self.encoder)
         self.stats["tx"] += 1
-        for addr in [to] if to is not None else self.peers:
+        sendto = self.sock.sendto
+        for addr in self.peers if to is None else (to,):
             try:
-                self.sock.sendto(frame, addr)
+                sendto(frame, addr)
             except OSError:
                 self.stats["tx_error"] += 1
-        self._log(frame, wall_unix_s)
+        if self._tlog is not None:
+            self._log(frame, wall_unix_s)
 
     def _log(self, frame: bytes, wall_unix_s: float) -> None:
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", int(wall_unix_s * 1e6)) + frame)
+            self._tlog.write(_TLOG_TIME.pack(int(wall_unix_s * 1e6)) + frame)
 
     # ------------------------------------------------------------------ receiving
     def _reset_parser(self) -> None:

@@ -1,9 +1,8 @@
-"""The vehicle loop: drain the link, dispatch by message type, advance the sim, stream, heartbeat.
+"""One vehicle's MAVLink side: dispatch by message type, the microservices, streams, heartbeat.
 
 Dispatch is a table from message type to handler; each handler runs isolated (an exception
-in one is counted and logged, never a crash or a stall). Simulated time advances in controller
-ticks up to where the injected clock says it should be, in slices of at most ``SLICE_S`` of
-wall time so that inbound messages are answered within milliseconds at any speedup.
+in one is counted and logged, never a crash or a stall). The loop that drives it (sockets,
+clock, simulation) is :class:`mavquad.mavlink.loop.FleetLoop`, for one vehicle or many.
 """
 
 from __future__ import annotations
@@ -24,6 +23,7 @@ from mavquad.mavlink.follow_target import FollowTargetService
 from mavquad.mavlink.ftp import FtpServer
 from mavquad.mavlink.link import Address, Handler, Inbound, MavLink
 from mavquad.mavlink.link import mavlink2 as m
+from mavquad.mavlink.loop import FleetLoop
 from mavquad.mavlink.manual_control import ManualControlInput
 from mavquad.mavlink.mission import MissionProtocol
 from mavquad.mavlink.offboard import OffboardService
@@ -38,8 +38,6 @@ __all__ = ["VehicleServer"]
 
 log = logging.getLogger("mavquad.vehicle")
 
-SLICE_S = 0.002  # wall time spent simulating before the socket is looked at again (bounds ack latency)
-IDLE_S = 0.02  # longest wait when caught up (a datagram ends it at once)
 HEARTBEAT_S = 1.0  # on simulation time and, at most, on wall time
 STATUSTEXT_LEN = 50
 _SEVERITY = {"emergency": m.MAV_SEVERITY_EMERGENCY, "critical": m.MAV_SEVERITY_CRITICAL,
@@ -97,6 +95,7 @@ class VehicleServer:
         self._state = (ap.armed, ap.mode)
         self._text_id = 0
         self._deferred: list[m.MAVLink_message] = []
+        self._loop: FleetLoop | None = None
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: m.MAVLink_message, to: Address | None = None) -> None:
@@ -218,33 +217,35 @@ class VehicleServer:
         if ap.t_s - self._hb_sim >= HEARTBEAT_S or wall_s - self._hb_wall >= HEARTBEAT_S:
             self.heartbeat()
 
-    def poll(self) -> None:
-        """One loop iteration: inbound messages, simulation up to the clock's target, streams."""
-        wall = self.clock.wall_s()
-        for inbound in self.link.poll(wall, self.clock.unix_s()):
+    def receive(self, wall_s: float, unix_s: float) -> None:
+        """Drain this vehicle's socket and dispatch what arrived."""
+        for inbound in self.link.poll(wall_s, unix_s):
             self._dispatch(inbound)
-        target = self.clock.sim_target_s(self.ap.t_s)
-        ap = self.ap
-        while ap.t_s + 0.5 * ap.tick_s <= target:
-            ap.tick()
-            for hook in self._sim_hooks:
-                hook()
-            self._after_change()
-            now = self.clock.wall_s()
-            self._stream(now)
-            if now - wall > SLICE_S:
-                break
-        now = self.clock.wall_s()
-        self._stream(now)
-        for service in self.services:
-            service.tick(now)
-        self.link.prune(wall)
+
+    def after_tick(self, wall_s: float) -> None:
+        """After each simulation tick: the flight-log hooks, events, streams due."""
+        for hook in self._sim_hooks:
+            hook()
+        self._after_change()
+        self._stream(wall_s)
+
+    def housekeeping(self, wall_s: float, services_due: bool) -> None:
+        """After each loop iteration: streams; service timeouts and peer pruning when ``services_due``."""
+        self._stream(wall_s)
+        if services_due:
+            for service in self.services:
+                service.tick(wall_s)
+            self.link.prune(wall_s)
+
+    def poll(self) -> None:
+        """One loop iteration of this vehicle alone (:class:`mavquad.mavlink.loop.FleetLoop` of one)."""
+        self._own_loop().poll()
 
     def serve(self, should_stop: Callable[[], bool], until_sim_s: float = math.inf) -> None:
         """Run until ``should_stop()`` or simulated time reaches ``until_sim_s``."""
-        self.heartbeat()
-        while not should_stop() and self.ap.t_s < until_sim_s:
-            self.poll()
-            if self.ap.t_s + self.ap.tick_s <= self.clock.sim_target_s(self.ap.t_s):
-                continue  # behind: no waiting
-            self.link.wait(IDLE_S)
+        self._own_loop().serve(should_stop, until_sim_s)
+
+    def _own_loop(self) -> FleetLoop:
+        if self._loop is None:
+            self._loop = FleetLoop([self], self.clock)
+        return self._loop

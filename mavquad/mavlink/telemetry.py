@@ -33,7 +33,7 @@ FIRMWARE_TYPE_ALPHA = 64
 
 def _global(ap: Autopilot) -> tuple[int, int, int, int]:
     """lat, lon (degE7), alt AMSL and relative altitude (mm)."""
-    x = ap.x
+    x = ap.nav_state
     lat, lon = ap.home.to_global(x[0], x[1])
     return round(lat * 1e7), round(lon * 1e7), round((ap.home.alt_m - x[2]) * 1000), round(-x[2] * 1000)
 
@@ -50,44 +50,68 @@ def heartbeat(enc: m.MAVLink, ap: Autopilot) -> Msg:
 def sys_status(enc: m.MAVLink, ap: Autopilot) -> Msg:
     """Load, sensors and the battery as BATTERY_STATUS reports it (total voltage, current, remaining)."""
     b, r = ap.battery, ap.failures.battery(ap.battery)
-    return enc.sys_status_encode(identity.SENSORS, identity.SENSORS, identity.sensor_health(ap), 100,
+    present = identity.sensors_present(ap)
+    return enc.sys_status_encode(present, present, identity.sensor_health(ap), 100,
                                  min(UINT16_MAX - 1, round(r.voltage_v * 1000)), _centiamps(b.current_a),
                                  round(r.remaining * 100), 0, 0, 0, 0, 0, 0)
 
 
 def attitude(enc: m.MAVLink, ap: Autopilot) -> Msg:
-    x = ap.x
+    x = ap.nav_state
     return enc.attitude_encode(time_boot_ms(ap.t_s), x[3], x[4], math.remainder(x[5], 2 * math.pi), x[9], x[10], x[11])
 
 
 def attitude_quaternion(enc: m.MAVLink, ap: Autopilot) -> Msg:
-    x = ap.x
+    x = ap.nav_state
     return enc.attitude_quaternion_encode(time_boot_ms(ap.t_s), *quaternion(x[3], x[4], x[5]), x[9], x[10], x[11])
 
 
 def local_position_ned(enc: m.MAVLink, ap: Autopilot) -> Msg:
-    x = ap.x
+    x = ap.nav_state
     return enc.local_position_ned_encode(time_boot_ms(ap.t_s), x[0], x[1], x[2], x[6], x[7], x[8])
 
 
 def global_position_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
-    x = ap.x
+    x = ap.nav_state
     lat, lon, alt, rel = _global(ap)
     return enc.global_position_int_encode(time_boot_ms(ap.t_s), lat, lon, alt, rel, round(x[6] * 100),
                                           round(x[7] * 100), round(x[8] * 100), _heading_cdeg(x[5]))
 
 
+def _cog_cdeg(vn: float, ve: float) -> tuple[int, int]:
+    """Ground speed (cm/s) and course over ground (cdeg; UINT16_MAX below 0.1 m/s, where it is meaningless)."""
+    ground = math.hypot(vn, ve)
+    return round(ground * 100), _heading_cdeg(math.atan2(ve, vn)) if ground > 0.1 else 65535
+
+
 def gps_raw_int(enc: m.MAVLink, ap: Autopilot) -> Msg:
-    """The fix; with an injected GPS failure no fix, no satellites, unknown accuracy."""
-    if ap.failures.off(Unit.GPS):
+    """The fix; with an injected GPS failure no fix, no satellites, unknown accuracy. With the estimator on,
+    the noisy receiver's last fix: eph/epv = HDOP/VDOP x 100 (PX4), accuracies in the MAVLink 2 extensions."""
+    est = ap.estimation
+    fix = None if est is None else est.gps
+    if ap.failures.off(Unit.GPS) or (est is not None and fix is None):
         return enc.gps_raw_int_encode(time_usec(ap.t_s), m.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, UINT16_MAX, UINT16_MAX,
                                       0, UINT16_MAX, 0)
-    x = ap.x
+    if fix is not None:
+        vel, cog = _cog_cdeg(fix.vel_ned_m_s[0], fix.vel_ned_m_s[1])
+        return enc.gps_raw_int_encode(time_usec(fix.t_s), fix.fix_type, round(fix.lat_deg * 1e7),
+                                      round(fix.lon_deg * 1e7), round(fix.alt_m * 1000), _dop(fix.hdop),
+                                      _dop(fix.vdop), vel, cog, fix.satellites, 0, _milli(fix.h_acc_m),
+                                      _milli(fix.v_acc_m), _milli(fix.s_acc_m_s))
+    x = ap.nav_state
     lat, lon, alt, _ = _global(ap)
-    ground = math.hypot(x[6], x[7])
-    cog = _heading_cdeg(math.atan2(x[7], x[6])) if ground > 0.1 else 65535
-    return enc.gps_raw_int_encode(time_usec(ap.t_s), m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120,
-                                  round(ground * 100), cog, 12)
+    vel, cog = _cog_cdeg(x[6], x[7])
+    return enc.gps_raw_int_encode(time_usec(ap.t_s), m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120, vel, cog, 12)
+
+
+def _dop(dop: float) -> int:
+    """A dilution of precision as GPS_RAW_INT's eph/epv (x 100, UINT16_MAX: unknown)."""
+    return min(UINT16_MAX - 1, round(dop * 100))
+
+
+def _milli(value: float) -> int:
+    """An accuracy (m or m/s) in mm or mm/s for the uint32 extension fields."""
+    return min(2**32 - 1, round(value * 1000))
 
 
 _LANDED = {Landed.ON_GROUND: m.MAV_LANDED_STATE_ON_GROUND, Landed.IN_AIR: m.MAV_LANDED_STATE_IN_AIR,
@@ -151,7 +175,7 @@ def home_position(enc: m.MAVLink, ap: Autopilot) -> Msg:
 
 
 def vfr_hud(enc: m.MAVLink, ap: Autopilot) -> Msg:
-    x = ap.x
+    x = ap.nav_state
     ground = math.hypot(x[6], x[7])
     w_max = ap.controller.mixer.w2_max
     throttle = round(100 * float(np.mean(ap.flight.w**2)) / w_max) if w_max > 0 else 0

@@ -2,8 +2,13 @@
 
 Pure numerics: functions of (state, signed rotor speeds, plant vector) only, compiled with numba
 so that one derivative costs a few hundred nanoseconds. The plant vector ``p`` is built once by
-``mavquad.models.plant.compile_plant``; its slots are the constants below. The layout of the state
+``mavquad.models.compile_plant``; its slots are the constants below. The layout of the state
 is ``mavquad.state``. Equations and every correction of the paper are in docs/models.md.
+
+The wind is the one slot group that changes during a flight: whoever runs the clock writes the air
+velocity at the vehicle into ``p[WIND:WIND + 3]`` between calls (``mavquad.wind``; docs/realism.md).
+Both models then see the air-relative velocity v - wind instead of v; with the slots at 0 every
+result is bit for bit what it was in still air (v - 0.0 == v in IEEE arithmetic).
 """
 
 from __future__ import annotations
@@ -19,7 +24,9 @@ KLIN = 11  # 3 slots: K1, K2, K3
 KANG = 14  # 3 slots: K5 (roll), K4 (pitch), K6 (yaw)
 POS = 17  # 12 slots: rotor hub positions, row-major (4, 3)
 FLAP, GYRO, VREL_BODY = 29, 30, 31  # Model 2 switches (1.0 on, 0.0 off)
-N_PLANT = 32
+WIND = 32  # 3 slots: velocity of the air at the vehicle, world NED, m/s (where it blows TO); 0 = still air
+BODY_DRAG = 35  # Model 2 frame drag 0.5 rho Cd A, kg/m: force -BODY_DRAG |v_air| v_air (0 = none, the toolbox)
+N_PLANT = 36
 
 MODEL_SIMPLE = 1
 MODEL_FULL = 2
@@ -50,8 +57,9 @@ def _rotation(phi: float, the: float, psi: float) -> tuple[float, float, float, 
 def deriv_simple(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Model 1: the paper's eq. 2 (errata corrected), thrust F = b w^2, drag torque k w|w|.
 
-    Its angular equations give Euler-angle accelerations (eta'' = M / J, the paper's small-angle
-    model); they are mapped exactly onto body-rate derivatives, w' = W eta'' + W' eta'.
+    The linear drag K1..K3 acts on the air-relative velocity v - wind (world frame). Its angular
+    equations give Euler-angle accelerations (eta'' = M / J, the paper's small-angle model); they are
+    mapped exactly onto body-rate derivatives, w' = W eta'' + W' eta'.
     """
     phi, the, psi = x[3], x[4], x[5]
     pr, qr, rr = x[9], x[10], x[11]
@@ -74,9 +82,9 @@ def deriv_simple(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     out = np.empty(12)
     out[0], out[1], out[2] = x[6], x[7], x[8]
     out[3], out[4], out[5] = droll, dpitch, dyaw
-    out[6] = -thrust * r[2] / p[MASS] - p[KLIN] * x[6] / p[MASS]
-    out[7] = -thrust * r[5] / p[MASS] - p[KLIN + 1] * x[7] / p[MASS]
-    out[8] = -thrust * r[8] / p[MASS] - p[KLIN + 2] * x[8] / p[MASS] + p[G]
+    out[6] = -thrust * r[2] / p[MASS] - p[KLIN] * (x[6] - p[WIND]) / p[MASS]
+    out[7] = -thrust * r[5] / p[MASS] - p[KLIN + 1] * (x[7] - p[WIND + 1]) / p[MASS]
+    out[8] = -thrust * r[8] / p[MASS] - p[KLIN + 2] * (x[8] - p[WIND + 2]) / p[MASS] + p[G]
     # w = W(eta) eta':  p = phi' - st psi',  q = cf theta' + sf ct psi',  r = -sf theta' + cf ct psi'
     out[9] = ddroll - st * ddyaw - ct * dpitch * dyaw
     out[10] = (cf * ddpitch + sf * ct * ddyaw
@@ -93,16 +101,19 @@ def deriv_full(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     Per rotor: hub air velocity, advance ratio, inflow, flapping a1s/b1s, tilted thrust, drag
     torque; rigid body with -w x Jw. Switches: FLAP (flapping), GYRO (-w x Jw), VREL_BODY (use
     R^T v, the physically consistent hub velocity, instead of the toolbox's world-frame v).
+    The vehicle velocity v is the air-relative one, v - wind (world frame), wherever it enters;
+    BODY_DRAG adds the frame drag -0.5 rho Cd A |v_air| v_air at the CoG (world frame, no moment).
     """
     phi, the, psi = x[3], x[4], x[5]
     o0, o1, o2 = x[9], x[10], x[11]
     r = _rotation(phi, the, psi)
+    a0, a1, a2 = x[6] - p[WIND], x[7] - p[WIND + 1], x[8] - p[WIND + 2]  # air-relative velocity, world
     if p[VREL_BODY] != 0.0:
-        v0 = r[0] * x[6] + r[3] * x[7] + r[6] * x[8]
-        v1 = r[1] * x[6] + r[4] * x[7] + r[7] * x[8]
-        v2 = r[2] * x[6] + r[5] * x[7] + r[8] * x[8]
+        v0 = r[0] * a0 + r[3] * a1 + r[6] * a2
+        v1 = r[1] * a0 + r[4] * a1 + r[7] * a2
+        v2 = r[2] * a0 + r[5] * a1 + r[8] * a2
     else:
-        v0, v1, v2 = x[6], x[7], x[8]
+        v0, v1, v2 = a0, a1, a2
     flap_slope = 8.0 / 3.0 * p[TH0] + 2.0 * p[TH1]
     fx = fy = fz = 0.0
     tx = ty = tz = 0.0
@@ -147,6 +158,11 @@ def deriv_full(x: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     out[6] = (r[0] * fx + r[1] * fy + r[2] * fz) / p[MASS]
     out[7] = (r[3] * fx + r[4] * fy + r[5] * fz) / p[MASS]
     out[8] = p[G] + (r[6] * fx + r[7] * fy + r[8] * fz) / p[MASS]
+    if p[BODY_DRAG] != 0.0:
+        c = p[BODY_DRAG] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / p[MASS]
+        out[6] -= c * a0
+        out[7] -= c * a1
+        out[8] -= c * a2
     out[9] = tx / p[JX]
     out[10] = ty / p[JY]
     out[11] = tz / p[JZ]

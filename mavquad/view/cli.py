@@ -1,6 +1,6 @@
 """``mavquad view``: the browser view of MAVLink vehicles (``--mavlink ADDR``) or of a log (``--replay FILE``).
 
-Bad addresses, files and ports end with one line on stderr and exit code 2.
+Bad addresses, files, ports and tile URLs end with one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ import signal
 import sys
 import webbrowser
 from pathlib import Path
+
+from mavquad.view.tiles import tile_template
 
 __all__ = ["add_parser", "add_view_flags", "run_view", "start_view"]
 
@@ -28,6 +30,9 @@ def add_view_flags(p: argparse.ArgumentParser, prefix: str = "") -> None:
     p.add_argument(f"--{prefix}bind", default="127.0.0.1", help="address the web page is served on (default 127.0.0.1)")
     p.add_argument(f"--{prefix}port", type=_port, default=0, help="web port (default: a free one, printed on start)")
     p.add_argument("--open", action="store_true", help="open the page in the default browser")
+    p.add_argument(f"--{prefix}tiles", type=tile_template, metavar="URL", default=None,
+                   help="an online map under the plan view, e.g. 'https://tile.openstreetmap.org/{z}/{x}/{y}.png' "
+                        "(default: none; the page then fetches nothing from beyond this machine)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -40,11 +45,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=run_view)
 
 
-def start_view(source: object, bind: str, port: int, open_browser: bool, who: str) -> object:
+def start_view(source: object, bind: str, port: int, open_browser: bool, who: str,
+               tiles: str | None = None) -> object:
     """Start ``source`` and its web server on a thread; print the URL. Returns the server (``stop_thread``)."""
     from mavquad.view.web import ViewServer
 
-    server = ViewServer(source, bind, port)  # type: ignore[arg-type]
+    server = ViewServer(source, bind, port, tiles=tiles)  # type: ignore[arg-type]
     server.start_in_thread()
     source.start()  # type: ignore[attr-defined]
     print(f"{who}: view on {server.url}", flush=True)
@@ -74,7 +80,7 @@ def run_view(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"mavquad view: cannot open {args.mavlink}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    server = ViewServer(source, args.bind, args.port)  # type: ignore[arg-type]
+    server = ViewServer(source, args.bind, args.port, tiles=args.tiles)  # type: ignore[arg-type]
 
     async def main() -> None:
         stop = asyncio.Event()

@@ -14,10 +14,10 @@ from collections.abc import Callable
 from pymavlink import mavutil
 
 from mavquad.geo import GeoOrigin
-from mavquad.view.fleet import Fleet, Item, VehicleState
+from mavquad.view.fleet import LOCAL_FRAMES, Fleet, Item, VehicleState
 from mavquad.view.mission_sync import MissionSync, Request
 
-__all__ = ["MavlinkApplier"]
+__all__ = ["MavlinkApplier", "item_of"]
 
 m = mavutil.mavlink
 LANDED = {0: "?", 1: "on ground", 2: "in air", 3: "taking off", 4: "landing"}
@@ -25,6 +25,7 @@ AUTOPILOTS = {m.MAV_AUTOPILOT_PX4: "PX4", m.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPi
               m.MAV_AUTOPILOT_GENERIC: "generic"}
 NOT_VEHICLES = {m.MAV_TYPE_GCS, m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_TYPE_GIMBAL, m.MAV_TYPE_ADSB,
                 m.MAV_TYPE_CAMERA, m.MAV_TYPE_ANTENNA_TRACKER}
+MISSION_STATE_COMPLETE = 5  # MISSION_CURRENT.mission_state (MAVLink MISSION_STATE)
 MISSION_MSGS = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK", "MISSION_CLEAR_ALL"}
 
 Handler = Callable[[VehicleState, object], None]
@@ -32,6 +33,13 @@ Handler = Callable[[VehicleState, object], None]
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+def item_of(seq: int, command: int, frame: int, params: tuple[float, float, float, float], x: float, y: float,
+            z: float, integer: bool) -> Item:
+    """A mission item as the view keeps it; ``integer``: MISSION_ITEM_INT's x, y (degE7, or local metres x 1e4)."""
+    scale = (1e4 if frame in LOCAL_FRAMES else 1e7) if integer else 1.0
+    return Item(seq, command, frame, params, x / scale, y / scale, z)
 
 
 class MavlinkApplier:
@@ -79,6 +87,7 @@ class MavlinkApplier:
         v.compid = msg.get_srcComponent()  # type: ignore[attr-defined]
         v.last_seen_s = now_s
         v.armed = bool(msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)  # type: ignore[attr-defined]
+        v.flown = v.flown or v.armed
         v.mode = mavutil.mode_string_v10(msg)
         v.autopilot = AUTOPILOTS.get(msg.autopilot, str(msg.autopilot))  # type: ignore[attr-defined]
         if new:
@@ -132,7 +141,9 @@ class MavlinkApplier:
             sync = self.syncs.setdefault(v.sysid, MissionSync())
             if not sync.wanted:  # the mission changed on the vehicle: fetch it again
                 sync.wanted = [0]
-        if v.mission_seq == 0:
+        if v.mission_state == MISSION_STATE_COMPLETE:  # every item done, also when no ITEM_REACHED was heard
+            v.reached.update(it.seq for it in v.items[0])
+        elif v.mission_seq == 0:
             v.reached.clear()
 
     def _reached(self, v: VehicleState, msg: object) -> None:
@@ -160,12 +171,9 @@ class MavlinkApplier:
         if kind == "MISSION_COUNT":
             done = sync.on_count(mission_type, int(msg.count))  # type: ignore[attr-defined]
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            scale = 1e7 if kind == "MISSION_ITEM_INT" else 1.0
-            local = msg.frame in (1, 7)  # type: ignore[attr-defined]
-            lat = msg.x / (1e4 if local and scale > 1 else scale)  # type: ignore[attr-defined]
-            lon = msg.y / (1e4 if local and scale > 1 else scale)  # type: ignore[attr-defined]
-            item = Item(int(msg.seq), int(msg.command), int(msg.frame),  # type: ignore[attr-defined]
-                        (msg.param1, msg.param2, msg.param3, msg.param4), lat, lon, float(msg.z))  # type: ignore[attr-defined]
+            item = item_of(int(msg.seq), int(msg.command), int(msg.frame),  # type: ignore[attr-defined]
+                           (msg.param1, msg.param2, msg.param3, msg.param4),  # type: ignore[attr-defined]
+                           msg.x, msg.y, float(msg.z), kind == "MISSION_ITEM_INT")  # type: ignore[attr-defined]
             done = sync.on_item(mission_type, item)
         elif kind == "MISSION_ACK" and src == owner and msg.type != m.MAV_MISSION_ACCEPTED:  # type: ignore[attr-defined]
             sync.on_nack(mission_type)

@@ -113,6 +113,7 @@ def _ulog(path: Path, fleet: Fleet) -> list[Event]:
 
     def status(v: VehicleState, r: dict[str, float]) -> None:
         v.armed = int(r["arming_state"]) == 2
+        v.flown = v.flown or v.armed
         v.mode = NAV_STATE.get(int(r["nav_state"]), str(int(r["nav_state"])))
 
     def battery(v: VehicleState, r: dict[str, float]) -> None:

@@ -2,7 +2,8 @@
 
 Every asset comes from the installed package (the page from ``mavquad/view/static``, Plotly's
 JavaScript from the ``plotly`` package), so the page works with no internet connection and fetches
-nothing else (no map tiles). A client's messages (JSON objects) go to the
+nothing else: its Content-Security-Policy allows no other origin, except the tile server of
+``--tiles`` (``/config.json`` tells the page). A client's messages (JSON objects) go to the
 source's ``control`` (play, pause, speed, seek for a replay).
 """
 
@@ -19,10 +20,12 @@ from typing import Protocol
 from aiohttp import WSMsgType, web
 
 from mavquad.view.fleet import Fleet
+from mavquad.view.tiles import csp
 
 __all__ = ["RATE_HZ", "Source", "ViewServer", "plotly_js"]
 
 RATE_HZ = 20.0
+BIG_FLEET, BIG_FLEET_RATE_HZ = 10, 10.0  # more vehicles than this: frames at the page's redraw rate only
 STATIC = Path(__file__).resolve().parent / "static"
 
 
@@ -49,8 +52,9 @@ def plotly_js() -> Path:
 class ViewServer:
     """Serves one source on ``bind:port`` (port 0: a free one; ``port`` holds the real one once started)."""
 
-    def __init__(self, source: Source, bind: str = "127.0.0.1", port: int = 0, rate_hz: float = RATE_HZ) -> None:
-        self.source, self.bind, self.port = source, bind, port
+    def __init__(self, source: Source, bind: str = "127.0.0.1", port: int = 0, rate_hz: float = RATE_HZ,
+                 tiles: str | None = None) -> None:
+        self.source, self.bind, self.port, self.tiles = source, bind, port, tiles
         self.period_s = 1.0 / rate_hz
         self.frames_sent = 0
         self._runner: web.AppRunner | None = None
@@ -66,13 +70,17 @@ class ViewServer:
         app = web.Application()
         app.router.add_get("/", self._index)
         app.router.add_get("/plotly.min.js", self._plotly)
+        app.router.add_get("/config.json", self._config)
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/favicon.ico", self._no_icon)
         app.router.add_static("/static/", STATIC)
         return app
 
     async def _index(self, _request: web.Request) -> web.FileResponse:
-        return web.FileResponse(STATIC / "index.html")
+        return web.FileResponse(STATIC / "index.html", headers={"Content-Security-Policy": csp(self.tiles)})
+
+    async def _config(self, _request: web.Request) -> web.Response:
+        return web.json_response({"tiles": self.tiles})
 
     async def _no_icon(self, _request: web.Request) -> web.Response:
         return web.Response(status=204)
@@ -98,7 +106,7 @@ class ViewServer:
                 await sender
         return ws
 
-    def frame(self, sent: dict[int, int], epoch: list[int]) -> str:
+    def frame(self, sent: dict[tuple[int, str], int], epoch: list[int]) -> str:
         """One snapshot as JSON text; ``sent`` and ``epoch`` are the client's (trail points it has)."""
         src = self.source
         with src.lock:
@@ -110,14 +118,17 @@ class ViewServer:
         return json.dumps(snap, separators=(",", ":"), allow_nan=False)
 
     async def _push(self, ws: web.WebSocketResponse) -> None:
-        sent: dict[int, int] = {}
+        sent: dict[tuple[int, str], int] = {}
         epoch = [-1]
         loop = asyncio.get_running_loop()
         while not ws.closed:
             t = loop.time()
             await ws.send_str(self.frame(sent, epoch))
             self.frames_sent += 1
-            await asyncio.sleep(max(0.0, self.period_s - (loop.time() - t)))
+            period = self.period_s
+            if len(self.source.fleet.vehicles) > BIG_FLEET:  # the page draws 10 a second: send no more
+                period = max(period, 1.0 / BIG_FLEET_RATE_HZ)
+            await asyncio.sleep(max(0.0, period - (loop.time() - t)))
 
     # ------------------------------------------------------------------ running
     async def start(self) -> None:
