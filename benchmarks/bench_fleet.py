@@ -338,13 +338,11 @@ def measure(n: int, speedup: float, args: argparse.Namespace) -> Run:
         rng = random.Random(n)
         c0, m0, w0 = cpu_seconds(sim.pid), time.process_time(), time.perf_counter()
         end, next_probe = w0 + args.window, w0
-        sent = 0
         while (now := time.perf_counter()) < end:
             if now >= next_probe:
                 i = rng.randrange(n)
                 if (1 + i, CMD_REQUEST_MESSAGE) not in mon.pending:
                     mon.command(i, CMD_REQUEST_MESSAGE, float(MSG_HOME_POSITION))
-                    sent += 1
                 next_probe += 1 / args.ack_rate
             mon.pump(max(0.0, min(next_probe, end) - now))
         c1, m1, w1 = cpu_seconds(sim.pid), time.process_time(), time.perf_counter()

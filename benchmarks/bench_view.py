@@ -9,12 +9,20 @@ per-system state), from ``--source``:
 
 - ``sims`` (default): N ``mavquad sim`` processes with system ids 1..N;
 - ``count``: one ``mavquad sim --count N --gcs-out 127.0.0.1:PORT`` (many vehicles in one process);
+- ``simview``: one ``mavquad sim --count N --view`` (the view inside the simulating process, fed by
+  the simulation; its view CPU is the process's CPU less the same case without ``--view``);
 - ``synthetic``: this process sends N vehicles' worth of mavquad's telemetry (the same message
   types at the same rates, ~84 a second per vehicle at 1x, each vehicle on a circle), for fleets
   too large to simulate beside the view on a small machine.
 
-The figure is the view process's CPU (user + system, from /proc) over the window, as a per cent
-of one core, the frames the client received per second and their mean size.
+The figures are the view process's CPU (user + system, from /proc) over the window, as a per cent
+of one core, the frames the client received per second and their mean size, and the simulating
+process(es)' CPU in the same window: with the view attached, and (``--baseline``, default on) in a
+second run of the same case with nothing but a socket that drops the datagrams where the view was,
+so the difference is what the view costs the simulation (its mission downloads, nothing else: the
+vehicle sends the same telemetry whether anybody listens or not).
+
+    python benchmarks/bench_view.py --source count --cases 1x1,1x10,50x1,50x10
 """
 
 from __future__ import annotations
@@ -127,36 +135,88 @@ def _sources(kind: str, n: int, speedup: float, port: int, stop: threading.Event
     if kind == "synthetic":
         threading.Thread(target=_synthetic, args=(port, n, speedup, stop), daemon=True).start()
         return []
-    if kind == "count":
-        return [subprocess.Popen([*sim, "--count", str(n), "--gcs-out", f"127.0.0.1:{port}"], cwd=ROOT,
-                                 stdout=subprocess.DEVNULL)]
+    if kind in ("count", "simview"):
+        return [subprocess.Popen([*sim, "--count", str(n), "--gcs-out", f"127.0.0.1:{port}",
+                                  *(["--view"] if kind == "simview" else [])], cwd=ROOT, stdout=subprocess.PIPE)]
     return [subprocess.Popen([*sim, "--out", f"127.0.0.1:{port}", "--sysid", str(i + 1)], cwd=ROOT,
                              stdout=subprocess.DEVNULL) for i in range(n)]
 
 
-def case(n: int, speedup: float, seconds: float, source: str) -> tuple[float, float, float, int]:
-    """(view CPU %, frames per second, mean frame kB, vehicles shown) for ``n`` vehicles at ``speedup``."""
+def _warm_up_s(n: int, source: str) -> float:
+    """Started, heard, mission downloads over."""
+    return 3.0 + (0.1 * n if source == "sims" else 12.0)
+
+
+def _sims_cpu_s(sims: list[subprocess.Popen[bytes]]) -> float:
+    return sum(_cpu_s(p.pid) for p in sims)
+
+
+def _view_url(proc: subprocess.Popen[bytes], pattern: str) -> str:
+    """The page's URL from the first line of ``proc``'s output matching ``pattern`` (its group 1)."""
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        match = re.search(pattern, line.decode())
+        if match:
+            threading.Thread(target=proc.stdout.read, daemon=True).start()  # never a full pipe
+            return match.group(1)
+    raise RuntimeError(f"no view URL from {proc.args}")
+
+
+def case(n: int, speedup: float, seconds: float, source: str) -> tuple[float | None, float, float, int, float | None]:
+    """(view CPU %, frames per second, mean frame kB, vehicles shown, sim CPU %) for ``n`` vehicles at ``speedup``;
+    with ``simview`` the view is in the sim process (no view CPU of its own)."""
     port = _port()
-    view = subprocess.Popen([sys.executable, "-m", "mavquad", "view", "--mavlink", f"udpin:127.0.0.1:{port}"],
-                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
     stop = threading.Event()
-    sims: list[subprocess.Popen[bytes]] = []
-    try:
-        assert view.stdout is not None
-        url = re.search(r"open (\S+)", view.stdout.readline()).group(1)  # type: ignore[union-attr]
-        sims = _sources(source, n, speedup, port, stop)
-        time.sleep(3.0 + (0.1 * n if source == "sims" else 12.0))  # started, heard, mission downloads over
-        c0, t0 = _cpu_s(view.pid), time.monotonic()
-        frames, size = asyncio.run(_read_frames(url, seconds))
-        c1, t1 = _cpu_s(view.pid), time.monotonic()
-        shown = asyncio.run(_count_vehicles(url))
-        return 100.0 * (c1 - c0) / (t1 - t0), frames / (t1 - t0), size / max(1, frames) / 1000, shown
-    finally:
-        stop.set()
-        for p in [*sims, view]:
-            p.terminate()
-        for p in [*sims, view]:
-            p.wait(timeout=20)
+    procs: list[subprocess.Popen[bytes]] = []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+        try:
+            if source == "simview":  # nobody listens where the vehicles send: a socket that drops it all
+                sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+                sink.bind(("127.0.0.1", 0))
+                sims = procs = _sources(source, n, speedup, sink.getsockname()[1], stop)
+                view, url = None, _view_url(sims[0], r"view on (\S+)")
+            else:
+                view = subprocess.Popen([sys.executable, "-m", "mavquad", "view", "--mavlink",
+                                         f"udpin:127.0.0.1:{port}"], cwd=ROOT, stdout=subprocess.PIPE)
+                procs = [view]
+                url = _view_url(view, r"open (\S+)")
+                sims = _sources(source, n, speedup, port, stop)
+                procs += sims
+            time.sleep(_warm_up_s(n, source))
+            c0, s0, t0 = _cpu_s(view.pid) if view else 0.0, _sims_cpu_s(sims), time.monotonic()
+            frames, size = asyncio.run(_read_frames(url, seconds))
+            c1, s1, t1 = _cpu_s(view.pid) if view else 0.0, _sims_cpu_s(sims), time.monotonic()
+            shown = asyncio.run(_count_vehicles(url))
+        finally:
+            stop.set()
+            for p in procs:
+                p.terminate()
+            for p in procs:
+                p.wait(timeout=20)
+    view_cpu = 100.0 * (c1 - c0) / (t1 - t0) if view else None
+    sim_cpu = 100.0 * (s1 - s0) / (t1 - t0) if sims else None
+    return view_cpu, frames / (t1 - t0), size / max(1, frames) / 1000, shown, sim_cpu
+
+
+def sim_alone(n: int, speedup: float, seconds: float, source: str) -> float | None:
+    """The simulating process(es)' CPU % for the same case with no view: a socket that drops what arrives."""
+    if source == "synthetic":
+        return None
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+        sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # the kernel drops the rest: no reader's cost here
+        sink.bind(("127.0.0.1", 0))
+        sims = _sources("count" if source == "simview" else source, n, speedup, sink.getsockname()[1],
+                        threading.Event())
+        try:
+            time.sleep(_warm_up_s(n, source))
+            s0, t0 = _sims_cpu_s(sims), time.monotonic()
+            time.sleep(seconds)
+            return 100.0 * (_sims_cpu_s(sims) - s0) / (time.monotonic() - t0)
+        finally:
+            for p in sims:
+                p.terminate()
+            for p in sims:
+                p.wait(timeout=20)
 
 
 async def _count_vehicles(url: str) -> int:
@@ -166,20 +226,30 @@ async def _count_vehicles(url: str) -> int:
         return len(json.loads((await ws.receive(timeout=5.0)).data)["vehicles"])
 
 
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{x:.1f}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--cases", default="1x1,1x10", help="comma-separated NxS (vehicles x speedup)")
-    ap.add_argument("--source", choices=("sims", "count", "synthetic"), default="sims",
-                    help="N mavquad sim processes, one sim --count N, or synthetic telemetry (see above)")
+    ap.add_argument("--source", choices=("sims", "count", "simview", "synthetic"), default="sims",
+                    help="N mavquad sim processes, one sim --count N, one sim --count N --view, or synthetic "
+                         "telemetry (see above)")
+    ap.add_argument("--no-baseline", dest="baseline", action="store_false",
+                    help="skip the second run of each case without the view (the sim's own CPU)")
     args = ap.parse_args()
     print(f"source: {args.source}")
-    print("| vehicles | speedup | view CPU (% of a core) | frames/s to one client | kB/frame | vehicles shown |")
-    print("|---|---|---|---|---|---|")
+    print("| vehicles | speedup | view CPU (% of a core) | frames/s to one client | kB/frame | vehicles shown "
+          "| sim CPU with the view | sim CPU without |")
+    print("|---|---|---|---|---|---|---|---|")
     for spec in args.cases.split(","):
         n, s = spec.split("x")
-        cpu, fps, kb, shown = case(int(n), float(s), args.seconds, args.source)
-        print(f"| {n} | {float(s):g} | {cpu:.1f} | {fps:.1f} | {kb:.1f} | {shown} |", flush=True)
+        cpu, fps, kb, shown, sim = case(int(n), float(s), args.seconds, args.source)
+        alone = sim_alone(int(n), float(s), args.seconds, args.source) if args.baseline else None
+        print(f"| {n} | {float(s):g} | {_pct(cpu)} | {fps:.1f} | {kb:.1f} | {shown} | {_pct(sim)} | {_pct(alone)} |",
+              flush=True)
 
 
 if __name__ == "__main__":

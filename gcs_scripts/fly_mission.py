@@ -22,6 +22,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -76,6 +77,7 @@ class Target:
 @dataclass
 class Progress:
     current: int = -1
+    furthest: int = -1  # the furthest item the mission-progress stream has made current
     total: int = 0
     dist_m: float = math.nan
     targets: list[Target] = field(default_factory=list)
@@ -206,14 +208,27 @@ async def wait_healthy(tel: TelemetryAsync, timeout_s: float) -> None:
         raise Failure(f"vehicle not healthy (health_all_ok) within {timeout_s:g} s") from None
 
 
-async def track_position(tel: TelemetryAsync, prog: Progress) -> None:
-    """Closest approach to every target once the mission has got to it (the item before it is current: the
-    progress is polled), from the position stream (not polled: no sample is missed)."""
+async def track_position(tel: TelemetryAsync, prog: Progress, mission: MissionRawAsync) -> None:
+    """Closest approach to every target once the mission has got to it (the item before it is current), from
+    the position and mission-progress streams (subscribed, not polled: at any speedup no change is missed)."""
+    async def progress() -> None:
+        async for mp in mission.subscribe_mission_progress():
+            prog.furthest = max(prog.furthest, mp.current)
+
+    follow = asyncio.create_task(progress())
+    try:
+        await _track(tel, prog)
+    finally:
+        follow.cancel()
+
+
+async def _track(tel: TelemetryAsync, prog: Progress) -> None:
     async for pv in tel.subscribe_position_velocity_ned():
         p = pv.position
         prog.pos = (p.north_m, p.east_m, p.down_m)
+        furthest = max(prog.furthest, prog.current)
         for t in prog.targets:
-            if prog.current < 0 or t.seq > prog.current + 1:
+            if furthest < 0 or t.seq > furthest + 1:
                 continue
             d = math.dist((p.north_m, p.east_m, p.down_m), t.ned)
             t.closest_m = min(t.closest_m, d)
@@ -274,7 +289,7 @@ async def fly(args: argparse.Namespace, system: System, plugins: Plugins) -> dic
     print(f"mission: {len(items)} items uploaded and verified; home {home.lat_deg:.6f}, {home.lon_deg:.6f}, "
           f"{home.alt_m:.1f} m", flush=True)
     stop = asyncio.Event()
-    tasks = [asyncio.create_task(track_position(tel, prog))]
+    tasks = [asyncio.create_task(track_position(tel, prog, mission))]
     log_file = None
     if args.log is not None:
         log_file = args.log.open("w", newline="")
@@ -413,6 +428,18 @@ async def _main(args: argparse.Namespace) -> int:
     return 0 if all(w["reached"] for w in summary["waypoints"]) else 1
 
 
+def add_flight_flags(ap: argparse.ArgumentParser, who: str, what: str, whole: str,
+                     number: Callable[[str], float]) -> None:
+    """The flags fly_mission.py and fly_swarm.py share: telemetry rate, summary, timeouts, MAVSDK's log."""
+    ap.add_argument("--rate", type=number, default=10.0, help="telemetry rows per second (default 10)")
+    ap.add_argument("--summary", type=Path, help="write the summary as JSON")
+    ap.add_argument("--timeout", type=number, default=15.0, help=f"seconds to wait for {who} / health")
+    ap.add_argument("--stall-timeout", type=number, default=60.0,
+                    help=f"vehicle-clock seconds without progress that end {what}")
+    ap.add_argument("--max-time", type=number, default=900.0, help=f"seconds {whole} may take")
+    ap.add_argument("--verbose", action="store_true", help="show MAVSDK's info and debug log")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--url", default="udpin://0.0.0.0:14540", help="MAVSDK connection URL")
@@ -421,14 +448,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fence", type=Path, help=".plan whose geoFence and rallyPoints are uploaded before the mission")
     ap.add_argument("--save-mission", type=Path, help="write the mission flown (.plan, or WPL for other suffixes)")
     ap.add_argument("--log", type=Path, help="telemetry CSV written while flying")
-    ap.add_argument("--rate", type=float, default=10.0, help="telemetry rows per second (default 10)")
-    ap.add_argument("--summary", type=Path, help="write the summary as JSON")
-    ap.add_argument("--timeout", type=float, default=15.0, help="seconds to wait for the vehicle / health")
-    ap.add_argument("--stall-timeout", type=float, default=60.0,
-                    help="vehicle-clock seconds without progress that end the flight")
-    ap.add_argument("--max-time", type=float, default=900.0, help="seconds the whole flight may take")
+    add_flight_flags(ap, "the vehicle", "the flight", "the whole flight", float)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
-    ap.add_argument("--verbose", action="store_true", help="show MAVSDK's info and debug log")
     args = ap.parse_args(argv)
     mavsdk_logging(args.verbose)
     try:  # a bad file fails before any vehicle is contacted

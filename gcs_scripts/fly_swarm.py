@@ -30,6 +30,7 @@ from fly_mission import (
     Plugins,
     Progress,
     Target,
+    add_flight_flags,
     disarm_when_landed,
     failsafes,
     make_safe,
@@ -386,7 +387,7 @@ class Swarm:
         await self.phase(lambda v: attach(v, args.timeout), "healthy")
         plan(self.vehicles, args.mission, args.formation)
         for v in self.flying:
-            v.tasks.append(asyncio.create_task(track_position(v.p.tel, v.prog)))
+            v.tasks.append(asyncio.create_task(track_position(v.p.tel, v.prog, v.p.mission)))
         await self.phase(upload, "ready: mission uploaded and verified")
         ready = self.flying
         if not ready:
@@ -557,14 +558,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--formation", type=Path, help="NORTH,EAST,UP offsets (m), one line per vehicle, "
                                                    "around the first vehicle's home")
     ap.add_argument("--log-dir", type=Path, help="one telemetry CSV per vehicle here (sysid_<id>.csv)")
-    ap.add_argument("--rate", type=_positive, default=10.0, help="telemetry rows per second (default 10)")
-    ap.add_argument("--summary", type=Path, help="write the summary as JSON")
-    ap.add_argument("--timeout", type=_positive, default=15.0, help="seconds to wait for each vehicle / health")
-    ap.add_argument("--stall-timeout", type=_positive, default=60.0,
-                    help="vehicle-clock seconds without progress that end a vehicle's flight")
-    ap.add_argument("--max-time", type=_positive, default=900.0, help="seconds the whole swarm flight may take")
+    add_flight_flags(ap, "each vehicle", "a vehicle's flight", "the whole swarm flight", _positive)
     ap.add_argument("--quiet", action="store_true", help="no progress lines (failures and the summary only)")
-    ap.add_argument("--verbose", action="store_true", help="show MAVSDK's info and debug log")
     args = ap.parse_args(argv)
     if args.connect is None and args.base_port + args.count - 1 > 65535:
         ap.error(f"--base-port {args.base_port} + --count {args.count} runs past port 65535")

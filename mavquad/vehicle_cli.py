@@ -16,8 +16,9 @@ import signal
 import sys
 import tempfile
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mavquad.autopilot.tunables import TunableError
 from mavquad.autopilot.vehicle import Autopilot
@@ -25,6 +26,9 @@ from mavquad.clock import PacedClock
 from mavquad.geo import GeoOrigin
 from mavquad.params import ParamsError, load_controller, load_vehicle
 from mavquad.view import cli as view_cli
+
+if TYPE_CHECKING:
+    from mavquad.mavlink.server import VehicleServer
 
 __all__ = ["add_parser", "run_vehicle", "seed_arg", "wind_arg"]
 
@@ -162,11 +166,11 @@ def _log_dir(args: argparse.Namespace) -> Path | None:
     return path
 
 
-def _start_view(server: object, args: argparse.Namespace) -> Callable[[], None]:
+def _start_view(servers: Sequence[VehicleServer], args: argparse.Namespace) -> Callable[[], None]:
     """The browser view fed by this process's simulation (a thread of its own); returns its stop."""
     from mavquad.view.sim_feed import SimSource
 
-    source = SimSource(server, args.speedup)  # type: ignore[arg-type]
+    source = SimSource(servers, args.speedup)
     web = view_cli.start_view(source, args.view_bind, args.view_port, args.open, "mavquad sim", tiles=args.view_tiles)
 
     def stop() -> None:
@@ -322,7 +326,7 @@ def run_vehicle(args: argparse.Namespace) -> int:
           f"udp {args.bind}:{ports} -> {dests}; logs {log_dir if log_dir is not None else 'off'}"
           + ("; collisions on" if args.collide else ""), flush=True)
     try:
-        view = _start_view(servers[0], args) if args.view else None
+        view = _start_view(servers, args) if args.view else None
     except OSError as exc:
         print(f"mavquad sim: cannot serve the view on {args.view_bind}:{args.view_port}: {exc.strerror or exc}",
               file=sys.stderr)

@@ -40,6 +40,30 @@ def free_udp_port() -> int:
 
 
 @contextlib.contextmanager
+def _sim(cmd: list[str], timeout_s: float) -> Iterator[tuple[subprocess.Popen[str], re.Match[str]]]:
+    """Run ``mavquad sim`` ``cmd``; yields it and the match of its start line's ``udp HOST:PORTS`` (the bound
+    ports). Its output is drained into ``proc.output`` (never a full pipe); it is stopped by its PID after."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        match = re.search(r"udp [\d.]+:([\d,]+)", line)
+        assert match, f"vehicle did not start: {line}{proc.stdout.read() if proc.poll() is not None else ''}"
+        out: list[str] = []
+        drain = threading.Thread(target=lambda: out.extend(proc.stdout or []), daemon=True)
+        drain.start()
+        proc.output, proc.drain = out, drain  # type: ignore[attr-defined]
+        yield proc, match
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@contextlib.contextmanager
 def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 10.0, timeout_s: float = 30.0,
                     default_logs: bool = False) -> Iterator[tuple[subprocess.Popen[str], int, int]]:
     """``mavquad sim`` sending to ``gcs_port``; yields (process, its own port, gcs_port).
@@ -50,24 +74,8 @@ def vehicle_process(*extra: str, gcs_port: int | None = None, speedup: float = 1
     logs = () if default_logs or {"--log-dir", "--no-log"} & set(extra) else ("--no-log",)
     cmd = [sys.executable, "-m", "mavquad", "sim", "--port", "0", "--out", f"127.0.0.1:{gcs_port}",
            "--speedup", str(speedup), *logs, *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
-    try:
-        assert proc.stdout is not None
-        line = proc.stdout.readline()  # the start line names the bound port
-        match = re.search(r"udp [\d.]+:(\d+)", line)
-        assert match, f"vehicle did not start: {line}{proc.stdout.read() if proc.poll() is not None else ''}"
-        out: list[str] = []
-        drain = threading.Thread(target=lambda: out.extend(proc.stdout or []), daemon=True)  # never a full pipe
-        drain.start()
-        proc.output, proc.drain = out, drain  # type: ignore[attr-defined]
+    with _sim(cmd, timeout_s) as (proc, match):
         yield proc, int(match.group(1)), gcs_port
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def free_udp_block(n: int, tries: int = 200) -> int:
@@ -99,23 +107,8 @@ def fleet_process(n: int, *extra: str, speedup: float = 10.0,
     base = free_udp_block(n)
     cmd = [sys.executable, "-m", "mavquad", "sim", "--count", str(n), "--port", "0", "--out", f"127.0.0.1:{base}",
            "--gcs-out", "none", "--speedup", str(speedup), "--no-log", *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
-    try:
-        assert proc.stdout is not None
-        line = proc.stdout.readline()
-        match = re.search(r"udp [\d.]+:([\d,]+) ", line)
-        assert match, f"fleet did not start: {line}{proc.stdout.read() if proc.poll() is not None else ''}"
-        out: list[str] = []
-        threading.Thread(target=lambda: out.extend(proc.stdout or []), daemon=True).start()
-        proc.output = out  # type: ignore[attr-defined]
+    with _sim(cmd, timeout_s) as (proc, match):
         yield proc, [int(p) for p in match.group(1).split(",")], base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 class InProcessVehicle:

@@ -28,7 +28,7 @@ from mavquad.view.sim_feed import SimSource, attitude_error_deg
 from mavquad.view.web import ViewServer
 
 from . import test_view as tv
-from .harness import command, free_udp_block, free_udp_port, gcs, vehicle_process, wait_for
+from .harness import command, fleet_process, free_udp_port, gcs, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 browser = tv.browser  # the module's own headless Chromium (a fixture)
@@ -66,7 +66,7 @@ def fleet_in_process(aps: Sequence[Autopilot], speedup: float) -> Iterator[tuple
 @contextlib.contextmanager
 def sim_view(servers: VehicleServer | list[VehicleServer], speedup: float) -> Iterator[str]:
     """What ``mavquad sim --view`` starts, over ``servers``: yields the page's URL."""
-    source = SimSource(servers, speedup)
+    source = SimSource([servers] if isinstance(servers, VehicleServer) else servers, speedup)
     web = ViewServer(source)
     web.start_in_thread()
     source.start()
@@ -107,8 +107,8 @@ def test_a_sim_count_fleet_is_drawn_where_each_vehicle_is(browser: object):
     """``mavquad sim --count 2`` (homes on a 3 m grid) seen by ``mavquad view`` on its --gcs-out port: the second
     vehicle's home, marker and body are drawn 3 m east of the first's; its rally points (uploaded to it, in
     latitude/longitude) where they are on the ground, not shifted by its home."""
-    view_port, base = free_udp_port(), free_udp_block(2)
-    with vehicle_process("--count", "2", "--gcs-out", f"127.0.0.1:{view_port}", gcs_port=base, speedup=2.0):
+    view_port = free_udp_port()
+    with fleet_process(2, "--gcs-out", f"127.0.0.1:{view_port}", speedup=2.0) as (_, _, base):
         conn = gcs(base + 1)  # vehicle 2's --out port
         try:
             wait_for(conn, "HEARTBEAT", 10, lambda m: m.get_srcSystem() == 2)

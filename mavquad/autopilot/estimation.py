@@ -45,6 +45,11 @@ class Estimation:
         self.health = EstimatorHealth(True, False, False, "")
         self._aiding_s = -math.inf
 
+    def retune(self, noise: NoiseParams, seed: int) -> None:
+        """New noise parameters: the sensors restart from ``seed`` with them; the filter flies on."""
+        self.noise = noise
+        self.sensors = NoisySensors(noise, seed, self.sensors.home)
+
     def reset(self, x: FloatArray) -> None:
         """Start the filter at the true state ``x`` (the vehicle knows where it boots, as PX4 after alignment)."""
         pos, vel = x[0:3].tolist(), x[6:9].tolist()

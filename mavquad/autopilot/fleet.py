@@ -59,10 +59,11 @@ class Fleet:
         aps = self.autopilots
         for ap in aps:
             ap.prepare_tick()
-        first = aps[0]
-        step(self.rows, first.dt_s, first.flight.controller_every, first.nav_ticks)
-        for ap in aps:
-            ap.finish_tick()
+        first, rows = aps[0], self.rows
+        step(rows, first.dt_s, first.flight.controller_every, first.nav_ticks)
+        xs, ws, ints = rows.x.copy(), rows.w.copy(), rows.i.tolist()  # one read-back for all
+        for i, ap in enumerate(aps):
+            ap.finish_tick(xs[i], ws[i], ints[i])
         if self.collide and len(aps) > 1:
             self._check_collisions()
 

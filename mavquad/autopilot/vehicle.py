@@ -4,14 +4,17 @@ It owns a :class:`mavquad.simulate.Flight` (model + controller + contact) and tu
 and mission items into setpoints with a :class:`PathFollower`; every other mode is a flight task
 (:mod:`mavquad.autopilot.tasks`) fed by the input streams (offboard setpoints, sticks, a target). Commands return a
 :class:`Verdict` with a reason; the MAVLink layer maps them to MAV_RESULT codes. Everything runs
-on simulation time, advanced one controller period per :meth:`Autopilot.tick`; nothing here reads a
-clock or touches the network.
+on simulation time, advanced one outer-loop period (125 Hz; its controller samples and physics in one
+compiled call, ``mavquad.inner_loop``) per :meth:`Autopilot.tick`; nothing here reads a clock or touches
+the network.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+
+import numpy as np
 
 from mavquad.autopilot import airframe
 from mavquad.autopilot.battery import BATTERY_GROUPS, PACK, Battery, BatteryParams, ChargeState
@@ -29,7 +32,17 @@ from mavquad.control.controllers import PaperPD, build_controller, setpoint_into
 from mavquad.control.reference import ControlSetpoint, Setpoint, wrap_pi
 from mavquad.estimator import EstimatorParams
 from mavquad.geo import GeoOrigin
-from mavquad.inner_loop import CMD_CONTROL, CMD_FIXED, LAW_CASCADE, LAW_PAPER_PD, ControlRows, step
+from mavquad.inner_loop import (
+    CMD_CONTROL,
+    CMD_FIXED,
+    I_GROUND,
+    I_STATUS,
+    I_TAKEN,
+    LAW_CASCADE,
+    LAW_PAPER_PD,
+    ControlRows,
+    step,
+)
 from mavquad.models import ModelOptions, build_model, kernels
 from mavquad.params import ControllerParams, VehicleParams
 from mavquad.sensor_noise import NoiseParams
@@ -128,6 +141,7 @@ class Autopilot:
         self._k_rotor = vehicle.rotor.torque_factor
         self._weight_n = vehicle.mass_kg * vehicle.gravity_m_s2
         self._idle = self.model.spins * IDLE_FRACTION * vehicle.hover_rotor_speed_rad_s()
+        self._zero_rotors = np.zeros(4)  # disarmed
         rows = getattr(self, "_rows", None)
         self._bind(rows if rows is not None else ControlRows(1), getattr(self, "_row", 0))
 
@@ -143,7 +157,12 @@ class Autopilot:
         rows.contact[i] = self.flight.contact
         rows.x[i] = self.flight.x
         rows.on_ground[i] = self.flight.on_ground
-        self._x_row = None
+        rows.active[i] = True
+        rows.command[i] = self._command_row = CMD_FIXED
+        rows.w_fixed[i] = self._fixed_row_of = self._zero_rotors
+        rows.mask[i] = 1.0
+        self._mask_row_of: FloatArray | None = None
+        self._x_row: FloatArray | None = self.flight.x
         self._plant_row_of = self.model.plant
         self._nav_of: FloatArray | None = None
         self._nav_list: list[float] = []
@@ -548,6 +567,8 @@ class Autopilot:
                 self.values[name] = old
                 self._retune_wind()
                 raise TunableError("range", f"{name}: {exc}") from None
+        if t.group == "noise" and value != old and self.estimation is not None:
+            self.estimation.retune(NoiseParams.from_values(self.values), self.seed)
         if t.group in BATTERY_GROUPS and value != old:
             self.battery = self.battery.retuned(self.values, pack_changed=t.group == PACK)
         if t.group in ("airframe", "paper_pd", "cascade") and value != old:
@@ -585,15 +606,19 @@ class Autopilot:
         rows, i = self._rows, self._row
         mask = self.failures.motor_mask  # an injected motor failure: that rotor produces nothing
         if not self.armed or self.terminated:
-            rows.command[i] = CMD_FIXED
-            rows.w_fixed[i] = 0.0
+            command, fixed = CMD_FIXED, self._zero_rotors
         elif self.flight.on_ground and not self._wants_air:
-            rows.command[i] = CMD_FIXED
-            rows.w_fixed[i] = self._idle if mask is None else self._idle * mask
+            command, fixed = CMD_FIXED, self._idle if mask is None else self._idle * mask
         else:
-            rows.command[i] = CMD_CONTROL
+            command, fixed = CMD_CONTROL, None
             rows.mode[i] = setpoint_into(self._sp, rows.sp[i])
-        rows.mask[i] = 1.0 if mask is None else mask
+        if fixed is not None and fixed is not self._fixed_row_of:
+            rows.w_fixed[i] = self._fixed_row_of = fixed
+        if command != self._command_row:
+            rows.command[i] = self._command_row = command
+        if mask is not self._mask_row_of:
+            rows.mask[i] = 1.0 if mask is None else mask
+            self._mask_row_of = mask
 
     def _navigate(self, dt: float) -> None:
         task = self._task
@@ -642,7 +667,8 @@ class Autopilot:
                 self.fence_breach_count += 1
                 self.fence_breach_s = self.t_s
         self.fence_breach = breach
-        if f.off(Unit.GPS) and self._user_mode not in _NO_POSITION_MODES:
+        # with the estimator a lost GPS is its no_gps, after EKF2_NOAID_TOUT of dead reckoning (PX4)
+        if f.off(Unit.GPS) and self.estimation is None and self._user_mode not in _NO_POSITION_MODES:
             out["position_invalid"] = ""
         if f.off(Unit.GYRO) or f.off(Unit.ACCEL):
             out["attitude_invalid"] = ""
@@ -730,7 +756,7 @@ class Autopilot:
 
     @property
     def tick_s(self) -> float:
-        """Simulated seconds per :meth:`tick` (one controller period)."""
+        """Simulated seconds per :meth:`tick` (one outer-loop period, 1 / NAV_RATE_HZ)."""
         return self._tick_s
 
     def _retune_wind(self) -> None:
@@ -749,11 +775,9 @@ class Autopilot:
 
     def prepare_tick(self) -> None:
         """The outer loop's first half: navigation, then this vehicle's control row for :func:`inner_loop.step`."""
-        rows, i = self._rows, self._row
         if self.crashed is not None:
-            rows.active[i] = False
             return
-        rows.active[i] = True
+        rows, i = self._rows, self._row
         if self._wind is not None:  # sampled along the path once per period, held over it
             self._set_wind(self._wind.sample(self.t_s, self.flight.x[:3].tolist(), self.flight.x[6:9].tolist(),
                                              self._tick_s))
@@ -767,33 +791,34 @@ class Autopilot:
         self._navigate(self._tick_s)
         self._write_command()
         if self.flight.x is not self._x_row:  # set from outside (reboot, rebuild): the row follows
-            rows.x[i] = self.flight.x
-        rows.on_ground[i] = self.flight.on_ground
+            rows.x[i] = self._x_row = self.flight.x
+            rows.on_ground[i] = self.flight.on_ground
         plant = self.model.plant
         if plant is not self._plant_row_of:
             rows.plant[i] = plant
             self._plant_row_of = plant
 
-    def finish_tick(self) -> None:
-        """The outer loop's second half: take the row's new state, then battery, landing and failsafe logic."""
-        rows, i, flight = self._rows, self._row, self.flight
+    def finish_tick(self, x: FloatArray, w: FloatArray, ints: list[int]) -> None:
+        """The outer loop's second half, with this vehicle's row as :func:`inner_loop.step` left it (state,
+        rotor speeds, int slots): the new state, then battery, landing and failsafe logic."""
+        flight = self.flight
         if self.crashed is not None:
             flight.steps += flight.controller_every * self._nav_ticks
             flight.t_s = flight.steps * self.dt_s
             return
-        self._x_row = flight.x = rows.x[i].copy()
-        flight.w = rows.w[i].copy()
-        flight.on_ground = bool(rows.on_ground[i])
-        flight.steps += int(rows.taken[i])
+        self._x_row = flight.x = x
+        flight.w = w
+        flight.on_ground = ints[I_GROUND] != 0
+        flight.steps += ints[I_TAKEN]
         flight.t_s = flight.steps * self.dt_s
-        status = int(rows.status[i])
-        end = None if status == kernels.STATUS_OK else STATUS_END[status]
+        status = ints[I_STATUS]
         if self.takeoff_at_s is None and self.armed and not flight.on_ground:
             self.takeoff_at_s = self.t_s
         if self._battery_ticks == 0:  # the pack changes slowly: drained for the next ~20 ms at today's power
             self.battery.drain(self.rotor_power_w() if self.armed else 0.0, self._battery_every * self.tick_s)
         self._battery_ticks = (self._battery_ticks + 1) % self._battery_every
-        if end is not None:
+        if status != kernels.STATUS_OK:
+            end = STATUS_END[status]
             self._crash(end, end.value)
             return
         self._update_landing()
@@ -806,13 +831,18 @@ class Autopilot:
             self._crash(EndReason.CRASH_COLLISION, detail)
 
     def _crash(self, end: EndReason, detail: str) -> None:
+        self._rows.active[self._row] = False  # its physics stops where it crashed
         self.flight.end = self.crashed = end
         self.armed, self.armed_at_s = False, None
         self._wants_air = False
         self._say(f"Vehicle crashed: {detail} at t = {self.t_s:.2f} s", "critical")
 
     def tick(self) -> None:
-        """Advance one navigation period: navigation, ``nav_ticks`` controller samples and their physics, logic."""
+        """Advance one navigation period: navigation, ``nav_ticks`` controller samples and their physics, logic.
+
+        This steps this autopilot's own rows; the vehicles of a :class:`~mavquad.autopilot.fleet.Fleet` are
+        stepped by the fleet."""
         self.prepare_tick()
-        step(self._rows, self.dt_s, self.flight.controller_every, self._nav_ticks)
-        self.finish_tick()
+        rows = self._rows
+        step(rows, self.dt_s, self.flight.controller_every, self._nav_ticks)
+        self.finish_tick(rows.x[self._row].copy(), rows.w[self._row].copy(), rows.i[self._row].tolist())

@@ -25,7 +25,8 @@ __all__ = ["IDLE_S", "SLICE_S", "FleetLoop"]
 
 SLICE_S = 0.002  # wall time spent simulating before the sockets are looked at again (bounds ack latency)
 IDLE_S = 0.02  # longest wait when caught up (a datagram ends it at once)
-SERVICE_PERIOD_S = 0.005  # microservice timeouts and peer pruning are looked at this often (wall s)
+SERVICE_PERIOD_S = 0.005  # microservice timeouts and peer pruning: this often for one vehicle (wall s)
+FLEET_SERVICE_PERIOD_S = 0.02  # ... and for each vehicle of a fleet, the vehicles spread over the period
 
 
 class FleetLoop:
@@ -38,7 +39,10 @@ class FleetLoop:
         self._selector = selectors.DefaultSelector()
         for server in self.servers:
             self._selector.register(server.link.sock, selectors.EVENT_READ, server)
-        self._services_s = -math.inf
+        n = len(self.servers)
+        self._service_period = SERVICE_PERIOD_S if n == 1 else FLEET_SERVICE_PERIOD_S
+        start = clock.wall_s()
+        self._services_due = [start + self._service_period * i / n for i in range(n)]
 
     def _readable(self, timeout_s: float) -> list[VehicleServer]:
         with contextlib.suppress(OSError, ValueError):  # a socket closed under us (shutdown)
@@ -61,16 +65,21 @@ class FleetLoop:
             if now - wall > SLICE_S:
                 break
         now = clock.wall_s()
-        services_due = now - self._services_s >= SERVICE_PERIOD_S
-        if services_due:
-            self._services_s = now
-        for server in servers:
-            server.housekeeping(now, services_due)
+        due, period = self._services_due, self._service_period
+        for i, server in enumerate(servers):
+            ticked = now >= due[i]
+            if ticked:
+                nxt = due[i] + period
+                due[i] = nxt if nxt > now else now + period  # behind: no burst of catch-up ticks
+            server.housekeeping(now, ticked)
 
     def serve(self, should_stop: Callable[[], bool], until_sim_s: float = math.inf) -> None:
         """Run until ``should_stop()`` or simulated time reaches ``until_sim_s``."""
-        for server in self.servers:
+        n = len(self.servers)
+        for i, server in enumerate(self.servers):
             server.heartbeat()
+            if i:
+                server.stagger(i / n)
         fleet = self.fleet
         while not should_stop() and fleet.t_s < until_sim_s:
             self.poll()

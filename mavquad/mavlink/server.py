@@ -135,6 +135,13 @@ class VehicleServer:
         self.send(telemetry.heartbeat(self.link.encoder, self.ap))
         self._hb_sim, self._hb_wall = self.ap.t_s, self.clock.wall_s()
 
+    def stagger(self, phase: float) -> None:
+        """After the first HEARTBEAT, keep this vehicle's heartbeat and streams ``phase`` (0..1) of a period
+        off the others' (a fleet's vehicles start together and would otherwise all send on one tick)."""
+        self._hb_sim -= phase * HEARTBEAT_S
+        self._hb_wall -= phase * HEARTBEAT_S
+        self.streams.stagger(phase)
+
     def set_mission_current(self, seq: int) -> Outcome:
         out = self.ap.set_current(seq)
         self._flush_events()

@@ -256,6 +256,14 @@ class Streams:
         self._streams = {mid: _Stream(1.0 / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
         self._next_s = 0.0  # earliest due time of any stream: one comparison per tick
 
+    def stagger(self, phase: float) -> None:
+        """Shift every stream by ``phase`` (0..1) of its period after its first message (sent at once, as now):
+        the vehicles of a fleet then do not all send on the same tick."""
+        for s in self._streams.values():
+            if s.interval_s > 0:
+                s.due_s = (phase - 1.0) * s.interval_s
+        self._next_s = 0.0
+
     def available(self, msg_id: int) -> bool:
         """False for a gated message whose sensor is off (REQUEST_MESSAGE should then be DENIED)."""
         gate = GATES.get(msg_id)

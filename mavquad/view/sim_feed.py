@@ -124,8 +124,8 @@ class SimSource(LiveSource):
 
     kind = "sim"
 
-    def __init__(self, servers: VehicleServer | Sequence[VehicleServer], speedup: float) -> None:
-        self.servers = [servers] if isinstance(servers, VehicleServer) else list(servers)
+    def __init__(self, servers: Sequence[VehicleServer], speedup: float) -> None:
+        self.servers = list(servers)
         self.speedup = speedup
         super().__init__("mavquad-view-sim")
         self.feeds = [_VehicleFeed(s) for s in self.servers]
