@@ -41,8 +41,9 @@ def defaults(vehicle: VehicleParams, controller: ControllerParams, model: str,
 
 
 def compose(values: dict[str, float], vehicle: VehicleParams, controller: ControllerParams,
-            ) -> tuple[str, VehicleParams, ControllerParams, ModelOptions]:
-    """Model name, vehicle, controller and options as ``values`` say."""
+            base_options: ModelOptions | None = None) -> tuple[str, VehicleParams, ControllerParams, ModelOptions]:
+    """Model name, vehicle, controller and options as ``values`` say (options no tunable names keep
+    ``base_options``' values, e.g. Model 1's rotor drag)."""
     v = dataclasses.replace(
         vehicle, mass_kg=values["SIM_MASS_KG"],
         inertia_kg_m2=(values["SIM_IXX"], values["SIM_IYY"], values["SIM_IZZ"]),
@@ -54,6 +55,7 @@ def compose(values: dict[str, float], vehicle: VehicleParams, controller: Contro
         if gains is not None:
             fields = {t.field: values[t.name] for t in TUNABLES if t.group == group}
             c = dataclasses.replace(c, **{group: dataclasses.replace(gains, **fields)})
-    options = ModelOptions(flapping=bool(values["SIM_FLAPPING"]), gyroscopic=bool(values["SIM_GYRO"]),
-                           hub_velocity="body" if values["SIM_HUB_VEL"] else "toolbox")
+    options = dataclasses.replace(base_options or ModelOptions(), flapping=bool(values["SIM_FLAPPING"]),
+                                  gyroscopic=bool(values["SIM_GYRO"]),
+                                  hub_velocity="body" if values["SIM_HUB_VEL"] else "toolbox")
     return ("simple" if values["SIM_MODEL"] == 1 else "full"), v, c, options

@@ -10,6 +10,7 @@ telemetry reports; the truth stays with the physics. No MAVLink, no clock.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING
 
@@ -44,6 +45,7 @@ class Estimation:
         self.gps: GpsSample | None = None  # the last fix delivered
         self.health = EstimatorHealth(True, False, False, "")
         self._aiding_s = -math.inf
+        self._prev: FloatArray | None = None  # the true state at the start of the period
 
     def retune(self, noise: NoiseParams, seed: int) -> None:
         """New noise parameters: the sensors restart from ``seed`` with them; the filter flies on."""
@@ -57,15 +59,24 @@ class Estimation:
         self.filter.fuse_gps(pos, vel, (0.01,) * 3, (0.01,) * 3)  # the fix it aligned on: GPS is there at once
         self.state = x.copy()
         self._aiding_s = -math.inf
+        self._prev = None
 
     def step(self, ap: Autopilot, dt_s: float, gps_on: bool) -> None:
-        """Read the sensors at the vehicle's true state, predict with the IMU, fuse what is due."""
+        """Read the sensors at the vehicle's true state, predict with the IMU, fuse what is due.
+
+        The IMU reports the period's mean body rate and mean specific force (the delta angle and delta
+        velocity a real IMU integrates, as rates), not a point sample at its end: the filter integrates
+        over the period."""
         truth = sensors.read(ap)
         t = ap.t_s
+        x, prev = ap.flight.x, self._prev
+        if prev is not None and dt_s > 0.0 and not ap.flight.on_ground and ap.crashed is None:
+            truth = dataclasses.replace(truth, gyro_rad_s=_mean(prev, x, 9), accel_m_s2=_mean_specific_force(
+                prev, x, dt_s, ap.model.vehicle.gravity_m_s2))
+        self._prev = x
         imu = self.imu = self.sensors.imu(truth, dt_s)
         est = self.filter
         est.predict(imu.gyro_rad_s, imu.accel_m_s2, dt_s)
-        x = ap.flight.x
         fix = self.sensors.gps(t, (float(x[0]), float(x[1]), float(x[2])), (float(x[6]), float(x[7]), float(x[8])))
         if fix is not None and gps_on:
             self.gps = fix
@@ -81,3 +92,16 @@ class Estimation:
             est.fuse_mag(mag.mag_gauss, sensors.MAG_NED_GAUSS, max(self.noise.mag_rnd / 1000.0, 1e-3) ** 2)
         self.state = np.array([*est.position_ned, *est.euler, *est.velocity_ned, *est.body_rates])
         self.health = est.health
+
+
+def _mean(a: FloatArray, b: FloatArray, at: int) -> tuple[float, float, float]:
+    return (0.5 * (float(a[at]) + float(b[at])), 0.5 * (float(a[at + 1]) + float(b[at + 1])),
+            0.5 * (float(a[at + 2]) + float(b[at + 2])))
+
+
+def _mean_specific_force(a: FloatArray, b: FloatArray, dt_s: float, g: float) -> tuple[float, float, float]:
+    """R_mid^T ((v_b - v_a) / dt - g): the mean specific force over the period, in the mid-period body frame."""
+    acc = ((b[6] - a[6]) / dt_s, (b[7] - a[7]) / dt_s, (b[8] - a[8]) / dt_s - g)
+    roll, pitch, yaw = _mean(a, b, 3)
+    yaw = float(a[5]) + 0.5 * math.remainder(float(b[5]) - float(a[5]), 2 * math.pi)
+    return sensors.ned_to_body(roll, pitch, yaw, acc)

@@ -43,6 +43,7 @@ class PathFollower:
         self.pos: Vec3 = (float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2]))
         self.vel: Vec3 = (float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]))
         self.yaw = float(yaw_rad)
+        self._resting: Setpoint | None = None  # the setpoint while at rest on the target (returned as is)
 
     def stopping_point(self, accel_m_s2: float) -> Vec3:
         """Where the setpoint comes to rest braking at ``accel_m_s2``: pos + v |v| / (2 a)."""
@@ -51,7 +52,13 @@ class PathFollower:
         return (px + vx * k, py + vy * k, pz + vz * k)
 
     def update(self, target: Vec3, yaw_target: float | None, limits: Limits, dt: float) -> Setpoint:
-        """Advance towards ``target`` (and heading ``yaw_target``, None = keep) and return the setpoint."""
+        """Advance towards ``target`` (and heading ``yaw_target``, None = keep) and return the setpoint.
+
+        At rest on the target with the heading reached, the same setpoint object comes back (a holding
+        vehicle costs one comparison: its control row is then left as it is)."""
+        rest = self._resting
+        if rest is not None and target == rest.pos_ned and (yaw_target is None or yaw_target == rest.yaw_rad):
+            return rest
         (px, py, pz), (vx, vy, vz) = self.pos, self.vel
         dx, dy, dz = target[0] - px, target[1] - py, target[2] - pz
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -82,4 +89,7 @@ class PathFollower:
             turn = max(-max_turn, min(max_turn, err))
             self.yaw = wrap_pi(self.yaw + turn)
             yaw_rate = turn / dt if abs(err) > max_turn else 0.0
-        return Setpoint(self.pos, self.vel, self.yaw, yaw_rate, acc)
+        sp = Setpoint(self.pos, self.vel, self.yaw, yaw_rate, acc)
+        at_rest = self.vel == (0.0, 0.0, 0.0) and yaw_rate == 0.0 and self.pos == tuple(target)
+        self._resting = sp if at_rest and (yaw_target is None or yaw_target == self.yaw) else None
+        return sp

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mavquad.autopilot import airframe
 from mavquad.autopilot.battery import BATTERY_GROUPS, PACK, Battery, BatteryParams, ChargeState
-from mavquad.autopilot.estimation import Estimation
 from mavquad.autopilot.failsafe import Action, Failsafe
 from mavquad.autopilot.failures import Failures, Unit
 from mavquad.autopilot.geofence import Geofence, RallyPoint, mission_violation, rtl_destination
@@ -30,7 +30,6 @@ from mavquad.autopilot.tasks import TASKS, FlightTask
 from mavquad.autopilot.tunables import TUNABLES, TunableError, by_name
 from mavquad.control.controllers import PaperPD, build_controller, setpoint_into
 from mavquad.control.reference import ControlSetpoint, Setpoint, wrap_pi
-from mavquad.estimator import EstimatorParams
 from mavquad.geo import GeoOrigin
 from mavquad.inner_loop import (
     CMD_CONTROL,
@@ -49,6 +48,9 @@ from mavquad.sensor_noise import NoiseParams
 from mavquad.simulate import STATUS_END, EndReason, Flight
 from mavquad.state import FloatArray, hover_state
 from mavquad.wind import WindField, WindParams
+
+if TYPE_CHECKING:
+    from mavquad.autopilot.estimation import Estimation
 
 __all__ = ["Autopilot"]
 
@@ -78,7 +80,8 @@ class Autopilot:
         self.dt_s = dt_s
         self._vehicle = vehicle
         self._controller_params = controller
-        self.values = airframe.defaults(vehicle, controller, model, options or ModelOptions())
+        self._options = options or ModelOptions()
+        self.values = airframe.defaults(vehicle, controller, model, self._options)
         self.battery = Battery(BatteryParams.from_values(self.values))
         self._values_version = 0
         self._limits_key: tuple[object, ...] = ()
@@ -119,6 +122,9 @@ class Autopilot:
         self._retune_wind()
         self.estimation: Estimation | None = None  # noisy sensors and the estimator; None: exact, the truth
         if estimation:
+            from mavquad.autopilot.estimation import Estimation  # its compiled kernels load only when used
+            from mavquad.estimator import EstimatorParams
+
             self.estimation = Estimation(NoiseParams.from_values(self.values), EstimatorParams(), seed, self.home)
             self.estimation.reset(self.flight.x)
         self._estimate_flagged = ""  # the estimator fault already announced
@@ -126,7 +132,8 @@ class Autopilot:
 
     # ----------------------------------------------------------------- construction
     def _build(self, x: FloatArray) -> None:
-        name, vehicle, cparams, options = airframe.compose(self.values, self._vehicle, self._controller_params)
+        name, vehicle, cparams, options = airframe.compose(self.values, self._vehicle, self._controller_params,
+                                                           self._options)
         self.model = build_model(name, vehicle, options)
         self.controller = build_controller(cparams, vehicle)
         every = 1 if cparams.rate_hz <= 0 else max(1, round(1 / (cparams.rate_hz * self.dt_s)))
@@ -162,6 +169,7 @@ class Autopilot:
         rows.w_fixed[i] = self._fixed_row_of = self._zero_rotors
         rows.mask[i] = 1.0
         self._mask_row_of: FloatArray | None = None
+        self._sp_row_of: ControlSetpoint | None = None
         self._x_row: FloatArray | None = self.flight.x
         self._plant_row_of = self.model.plant
         self._nav_of: FloatArray | None = None
@@ -611,7 +619,9 @@ class Autopilot:
             command, fixed = CMD_FIXED, self._idle if mask is None else self._idle * mask
         else:
             command, fixed = CMD_CONTROL, None
-            rows.mode[i] = setpoint_into(self._sp, rows.sp[i])
+            if self._sp is not self._sp_row_of:  # a holding vehicle's setpoint is the same object
+                rows.mode[i] = setpoint_into(self._sp, rows.sp[i])
+                self._sp_row_of = self._sp
         if fixed is not None and fixed is not self._fixed_row_of:
             rows.w_fixed[i] = self._fixed_row_of = fixed
         if command != self._command_row:

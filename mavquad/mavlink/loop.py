@@ -57,8 +57,10 @@ class FleetLoop:
             server.receive(wall, unix)
         target = clock.sim_target_s(fleet.t_s)
         servers = self.servers
+        ticked = False
         while fleet.t_s + 0.5 * fleet.tick_s <= target:
             fleet.tick()
+            ticked = True
             now = clock.wall_s()
             for server in servers:
                 server.after_tick(now)
@@ -67,11 +69,11 @@ class FleetLoop:
         now = clock.wall_s()
         due, period = self._services_due, self._service_period
         for i, server in enumerate(servers):
-            ticked = now >= due[i]
-            if ticked:
+            services = now >= due[i]
+            if services:
                 nxt = due[i] + period
                 due[i] = nxt if nxt > now else now + period  # behind: no burst of catch-up ticks
-            server.housekeeping(now, ticked)
+            server.housekeeping(now, services, ticked)
 
     def serve(self, should_stop: Callable[[], bool], until_sim_s: float = math.inf) -> None:
         """Run until ``should_stop()`` or simulated time reaches ``until_sim_s``."""

@@ -13,14 +13,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TypeAlias
+from typing import TYPE_CHECKING, TypeAlias
 
 from mavquad import sensors
-from mavquad.autopilot.estimation import Estimation
 from mavquad.autopilot.vehicle import Autopilot
-from mavquad.estimator import EstimatorHealth
 from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.units import quaternion, time_boot_ms, time_usec
+
+if TYPE_CHECKING:  # the estimator's compiled kernels load only when a vehicle has one
+    from mavquad.autopilot.estimation import Estimation
+    from mavquad.estimator import EstimatorHealth
 
 __all__ = ["BUILDERS", "DEFAULT_RATES_HZ", "GATES", "estimator_flags", "rangefinder_enabled"]
 

@@ -230,15 +230,22 @@ class VehicleServer:
             self._dispatch(inbound)
 
     def after_tick(self, wall_s: float) -> None:
-        """After each simulation tick: the flight-log hooks, events, streams due."""
+        """After each simulation tick: the flight-log hooks, events, streams due (a few comparisons when
+        nothing is: this runs for every vehicle of a fleet on every tick)."""
         for hook in self._sim_hooks:
             hook()
-        self._after_change()
-        self._stream(wall_s)
+        ap = self.ap
+        if ap.events or ap.mission_events or ap.armed is not self._state[0] or ap.mode is not self._state[1]:
+            self._after_change()
+        t = ap.flight.t_s
+        if t >= self.streams.next_s or t - self._hb_sim >= HEARTBEAT_S or wall_s - self._hb_wall >= HEARTBEAT_S:
+            self._stream(wall_s)
 
-    def housekeeping(self, wall_s: float, services_due: bool) -> None:
-        """After each loop iteration: streams; service timeouts and peer pruning when ``services_due``."""
-        self._stream(wall_s)
+    def housekeeping(self, wall_s: float, services_due: bool, ticked: bool = False) -> None:
+        """After each loop iteration: streams (unless a tick just looked at them), and service timeouts and
+        peer pruning when ``services_due``."""
+        if not ticked:
+            self._stream(wall_s)
         if services_due:
             for service in self.services:
                 service.tick(wall_s)

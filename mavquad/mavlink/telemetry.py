@@ -269,6 +269,11 @@ class Streams:
         gate = GATES.get(msg_id)
         return gate is None or (self._ap is not None and gate(self._ap))
 
+    @property
+    def next_s(self) -> float:
+        """The simulated time at which the next stream falls due."""
+        return self._next_s
+
     def due(self, t_s: float) -> list[int]:
         if t_s < self._next_s:
             return []
