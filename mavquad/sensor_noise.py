@@ -212,8 +212,12 @@ class NoisySensors:
 
     def imu(self, truth: SensorSample, dt_s: float) -> ImuSample:
         """Accelerometer and gyroscope ``dt_s`` after the previous call (the biases walk over it)."""
+        return self.imu_of(truth.t_s, truth.accel_m_s2, truth.gyro_rad_s, dt_s)
+
+    def imu_of(self, t_s: float, accel: Vec3, gyro: Vec3, dt_s: float) -> ImuSample:
+        """:meth:`imu` for a true specific force and body rate given directly (e.g. a period's means)."""
         if self._imu_exact:
-            return ImuSample(truth.t_s, truth.accel_m_s2, truth.gyro_rad_s)
+            return ImuSample(t_s, accel, gyro)
         if dt_s != self._dt:
             root = math.sqrt(dt_s)
             self._dt, self._acc_step, self._gyr_step = dt_s, self.params.acc_rwalk * root, self.params.gyr_rwalk * root
@@ -225,8 +229,8 @@ class NoisySensors:
         gb[0] += kg * n[9]
         gb[1] += kg * n[10]
         gb[2] += kg * n[11]
-        a, g, sa, sg = truth.accel_m_s2, truth.gyro_rad_s, self.params.acc_rnd, self._gyr_sd
-        return ImuSample(truth.t_s, (a[0] + ab[0] + sa * n[0], a[1] + ab[1] + sa * n[1], a[2] + ab[2] + sa * n[2]),
+        a, g, sa, sg = accel, gyro, self.params.acc_rnd, self._gyr_sd
+        return ImuSample(t_s, (a[0] + ab[0] + sa * n[0], a[1] + ab[1] + sa * n[1], a[2] + ab[2] + sa * n[2]),
                          (g[0] + gb[0] + sg * n[3], g[1] + gb[1] + sg * n[4], g[2] + gb[2] + sg * n[5]))
 
     def baro(self, truth: SensorSample, dt_s: float) -> BaroSample:

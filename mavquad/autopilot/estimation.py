@@ -10,7 +10,6 @@ telemetry reports; the truth stays with the physics. No MAVLink, no clock.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import TYPE_CHECKING
 
@@ -43,7 +42,6 @@ class Estimation:
         self.baro: BaroSample | None = None
         self.mag: MagSample | None = None
         self.gps: GpsSample | None = None  # the last fix delivered
-        self.health = EstimatorHealth(True, False, False, "")
         self._aiding_s = -math.inf
         self._prev: FloatArray | None = None  # the true state at the start of the period
 
@@ -67,14 +65,17 @@ class Estimation:
         The IMU reports the period's mean body rate and mean specific force (the delta angle and delta
         velocity a real IMU integrates, as rates), not a point sample at its end: the filter integrates
         over the period."""
-        truth = sensors.read(ap)
         t = ap.t_s
         x, prev = ap.flight.x, self._prev
+        aiding = t - self._aiding_s >= 1.0 / AIDING_HZ - 1e-9
+        truth = sensors.read(ap) if aiding or prev is None else None  # the baro and magnetometer's truth
         if prev is not None and dt_s > 0.0 and not ap.flight.on_ground and ap.crashed is None:
-            truth = dataclasses.replace(truth, gyro_rad_s=_mean(prev, x, 9), accel_m_s2=_mean_specific_force(
-                prev, x, dt_s, ap.model.vehicle.gravity_m_s2))
+            imu = self.sensors.imu_of(t, _mean_specific_force(prev, x, dt_s, ap.model.vehicle.gravity_m_s2),
+                                      _mean(prev, x, 9), dt_s)
+        else:
+            imu = self.sensors.imu(truth or sensors.read(ap), dt_s)
         self._prev = x
-        imu = self.imu = self.sensors.imu(truth, dt_s)
+        self.imu = imu
         est = self.filter
         est.predict(imu.gyro_rad_s, imu.accel_m_s2, dt_s)
         fix = self.sensors.gps(t, (float(x[0]), float(x[1]), float(x[2])), (float(x[6]), float(x[7]), float(x[8])))
@@ -84,14 +85,20 @@ class Estimation:
             est.fuse_gps(fix.pos_ned_m, fix.vel_ned_m_s, (h, h, v), (s, s, s))
         elif not gps_on:
             self.gps = None
-        if t - self._aiding_s >= 1.0 / AIDING_HZ - 1e-9:
+        if aiding:
+            assert truth is not None
+            since = t - self._aiding_s  # the baro drifts over the time since its last reading
             self._aiding_s = t
-            baro = self.baro = self.sensors.baro(truth, dt_s)
+            baro = self.baro = self.sensors.baro(truth, since if math.isfinite(since) else dt_s)
             est.fuse_baro(baro.baro_alt_m, max(self.noise.baro_rnd, 0.01) ** 2)
             mag = self.mag = self.sensors.mag(truth)
             est.fuse_mag(mag.mag_gauss, sensors.MAG_NED_GAUSS, max(self.noise.mag_rnd / 1000.0, 1e-3) ** 2)
         self.state = np.array([*est.position_ned, *est.euler, *est.velocity_ned, *est.body_rates])
-        self.health = est.health
+
+    @property
+    def health(self) -> EstimatorHealth:
+        """The filter's health now (read when asked: the failsafe at 10 Hz, telemetry, logs)."""
+        return self.filter.health
 
 
 def _mean(a: FloatArray, b: FloatArray, at: int) -> tuple[float, float, float]:
