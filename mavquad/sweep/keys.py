@@ -33,6 +33,7 @@ from mavquad.control.controllers import build_controller
 from mavquad.control.reference import WaypointReference, paper_reference
 from mavquad.experiment import PAPER_DURATION_S
 from mavquad.models import HUB_VELOCITY, ModelOptions, build_model
+from mavquad.models import kernels as mk
 from mavquad.params import (
     LAYOUTS,
     MIXERS,
@@ -47,6 +48,7 @@ from mavquad.params import (
 from mavquad.simulate import ContactLimits
 from mavquad.state import hover_state
 from mavquad.sweep.cli import MODEL_NAMES
+from mavquad.wind import WindField, WindParams
 
 __all__ = ["INERTIA_SCALE", "KEYS", "Key", "Setup", "apply", "base_setup", "default", "flight_config", "key",
            "parse_value"]
@@ -89,6 +91,21 @@ class InitOffsets:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SteadyWind:
+    """A steady wind through the flight (``mavquad.wind``'s conventions; the compiled flights hold it
+    constant, so there is no turbulence in a sweep: docs/sweeps.md)."""
+
+    speed_m_s: float = 0.0  # steady wind speed (SIM_WIND_SPD)
+    from_deg: float = 180.0  # the direction it comes from, clockwise from north (SIM_WIND_DIR)
+    elevation_deg: float = 0.0  # its vertical angle, +90 an updraft (SIM_WIND_DIR_Z)
+
+    def air_velocity_ned(self) -> tuple[float, float, float]:
+        """The air's velocity (NED, m/s); raises ValueError naming the field for a bad value."""
+        params = WindParams(wind_spd=self.speed_m_s, wind_dir=self.from_deg, wind_dir_z=self.elevation_deg)
+        return WindField(params).sample(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Setup:
     """Everything one flight of a sweep needs; a KEY is a dotted path into it."""
 
@@ -100,6 +117,7 @@ class Setup:
     sim: SimSettings = field(default_factory=SimSettings)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
     init: InitOffsets = field(default_factory=InitOffsets)
+    wind: SteadyWind = field(default_factory=SteadyWind)
 
 
 # tuple fields: a key per element, named
@@ -300,7 +318,14 @@ def flight_config(setup: Setup, base: Setup | None = None) -> FlightConfig:
                      start.yaw_rad + math.radians(o.yaw_deg))
     x0[3], x0[4] = math.radians(o.roll_deg), math.radians(o.pitch_deg)
     designed_for = (base or setup).vehicle
-    return FlightConfig(model=build_model(setup.model_name, setup.vehicle, setup.model),
+    model = build_model(setup.model_name, setup.vehicle, setup.model)
+    try:
+        air = setup.wind.air_velocity_ned()
+    except ValueError as exc:
+        raise ParamsError(f"wind ({exc})") from None
+    if setup.wind.speed_m_s != 0.0:  # calm air leaves the plant's wind slots at exactly 0
+        model.plant[mk.WIND:mk.WIND + 3] = air
+    return FlightConfig(model=model,
                         controller=build_controller(setup.controller, designed_for), reference=reference,
                         x0=np.asarray(x0), duration_s=setup.sim.duration_s, dt_s=setup.sim.dt_s,
                         controller_rate_hz=setup.controller.rate_hz, limits=setup.limits)
