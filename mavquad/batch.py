@@ -43,14 +43,13 @@ from mavquad.closed_loop import (
     pack_flight,
     trajectory_from_log,
 )
-from mavquad.control.controllers import Cascade, PaperPD, build_controller
-from mavquad.control.reference import WaypointReference, paper_reference
-from mavquad.experiment import PAPER_DURATION_S, RunSpec
-from mavquad.models import Model, build_model
+from mavquad.control.controllers import Cascade, PaperPD
+from mavquad.control.reference import WaypointReference
+from mavquad.experiment import PAPER_DURATION_S, RunSpec, parts
+from mavquad.models import Model
 from mavquad.models import kernels as mk
-from mavquad.params import load_controller, load_vehicle
 from mavquad.simulate import ContactLimits, SimResult
-from mavquad.state import N_STATES, FloatArray, hover_state
+from mavquad.state import N_STATES, FloatArray
 
 __all__ = ["SUMMARY_DTYPE", "Batch", "BatchResult", "FlightConfig", "advance_batch", "config_from_run", "pack",
            "run"]
@@ -240,21 +239,14 @@ def run(batch: Batch, *, parallel: bool = True) -> BatchResult:
 def config_from_run(spec: RunSpec, **changes: object) -> FlightConfig:
     """The flight ``experiment.run(spec)`` simulates (the paper's mission from rest at its start), as a config.
 
-    ``changes`` replace config fields (e.g. ``x0``, ``log_rate_hz``).
+    ``changes`` replace config fields (e.g. ``x0``, ``log_rate_hz``). A compiled flight holds the air
+    still, so a spec with wind is refused (``experiment.run`` flies it).
     """
-    vehicle = load_vehicle(spec.vehicle)
-    if spec.layout is not None:
-        vehicle = dataclasses.replace(vehicle, frame=dataclasses.replace(vehicle.frame, layout=spec.layout))
-    cparams = load_controller(spec.controller)
-    if spec.mixer is not None:
-        cparams = dataclasses.replace(cparams, mixer=spec.mixer)
-    reference = paper_reference(spec.profile)
-    start = reference(0.0)
-    config = FlightConfig(model=build_model(spec.model, vehicle, spec.options),
-                          controller=build_controller(cparams, vehicle), reference=reference,
-                          x0=hover_state(start.pos_ned, start.yaw_rad), duration_s=PAPER_DURATION_S, dt_s=spec.dt_s,
-                          controller_rate_hz=cparams.rate_hz if spec.controller_rate_hz is None
-                          else spec.controller_rate_hz)
+    if spec.wind is not None and not spec.wind.calm:
+        raise ValueError(f"{spec.name}: compiled flights have no wind; fly it with experiment.run")
+    p = parts(spec)
+    config = FlightConfig(model=p.model, controller=p.controller, reference=p.reference, x0=p.x0,
+                          duration_s=PAPER_DURATION_S, dt_s=spec.dt_s, controller_rate_hz=p.controller_rate_hz)
     return dataclasses.replace(config, **changes)  # type: ignore[arg-type]
 
 

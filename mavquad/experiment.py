@@ -11,15 +11,15 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from mavquad.control.controllers import build_controller
-from mavquad.control.reference import paper_reference
-from mavquad.models import ModelOptions, build_model
+from mavquad.control.controllers import Cascade, PaperPD, build_controller
+from mavquad.control.reference import WaypointReference, paper_reference
+from mavquad.models import Model, ModelOptions, build_model
 from mavquad.params import load_controller, load_vehicle
 from mavquad.simulate import SimResult, simulate
-from mavquad.state import hover_state
+from mavquad.state import FloatArray, hover_state
 from mavquad.wind import WindField, WindParams
 
-__all__ = ["PAPER_DURATION_S", "RunSpec", "paper_runs", "run", "study_runs"]
+__all__ = ["PAPER_DURATION_S", "RunParts", "RunSpec", "paper_runs", "parts", "run", "study_runs"]
 
 PAPER_DURATION_S = 20.0  # Table 1's t_f
 
@@ -41,21 +41,39 @@ class RunSpec:
     wind: WindParams | None = None  # None: calm air (the paper's)
 
 
-def run(spec: RunSpec, progress: Callable[[float], None] | None = None) -> SimResult:
-    """Fly ``spec`` through the paper's mission from rest at the start point."""
+@dataclass(frozen=True, slots=True)
+class RunParts:
+    """What one run of the experiment flies: model, controller, the paper's reference, start state, rate."""
+
+    model: Model
+    controller: PaperPD | Cascade
+    reference: WaypointReference
+    x0: FloatArray  # at rest at the mission's start point
+    controller_rate_hz: float
+
+
+def parts(spec: RunSpec) -> RunParts:
+    """``spec``'s files and overrides resolved into the pieces a flight needs (``run`` and the compiled
+    ``batch.config_from_run`` fly the same ones)."""
     vehicle = load_vehicle(spec.vehicle)
     if spec.layout is not None:
         vehicle = dataclasses.replace(vehicle, frame=dataclasses.replace(vehicle.frame, layout=spec.layout))
     cparams = load_controller(spec.controller)
     if spec.mixer is not None:
         cparams = dataclasses.replace(cparams, mixer=spec.mixer)
-    rate = cparams.rate_hz if spec.controller_rate_hz is None else spec.controller_rate_hz
     reference = paper_reference(spec.profile)
-    model = build_model(spec.model, vehicle, spec.options)
-    x0 = hover_state(reference(0.0).pos_ned, reference(0.0).yaw_rad)
+    start = reference(0.0)
+    return RunParts(build_model(spec.model, vehicle, spec.options), build_controller(cparams, vehicle), reference,
+                    hover_state(start.pos_ned, start.yaw_rad),
+                    cparams.rate_hz if spec.controller_rate_hz is None else spec.controller_rate_hz)
+
+
+def run(spec: RunSpec, progress: Callable[[float], None] | None = None) -> SimResult:
+    """Fly ``spec`` through the paper's mission from rest at the start point."""
+    p = parts(spec)
     wind = None if spec.wind is None or spec.wind.calm else WindField(spec.wind)
-    return simulate(model, build_controller(cparams, vehicle), reference, x0, PAPER_DURATION_S,
-                    dt_s=spec.dt_s, controller_rate_hz=rate, progress=progress, wind=wind)
+    return simulate(p.model, p.controller, p.reference, p.x0, PAPER_DURATION_S, dt_s=spec.dt_s,
+                    controller_rate_hz=p.controller_rate_hz, progress=progress, wind=wind)
 
 
 def paper_runs(controller1: str = "paper_pd", controller2: str = "sl_quadrotor_cascade",

@@ -49,11 +49,12 @@ class FleetLoop:
             return [key.data for key, _ in self._selector.select(timeout_s)]
         return []
 
-    def poll(self) -> None:
-        """One iteration: inbound messages, simulation up to the clock's target, streams, services."""
+    def poll(self, readable: list[VehicleServer] | None = None) -> None:
+        """One iteration: inbound messages (``readable``: the servers a wait just found with data; None: look
+        now), simulation up to the clock's target, streams, services."""
         clock, fleet = self.clock, self.fleet
         wall, unix = clock.wall_s(), clock.unix_s()
-        for server in self._readable(0.0):
+        for server in self._readable(0.0) if readable is None else readable:
             server.receive(wall, unix)
         target = clock.sim_target_s(fleet.t_s)
         servers = self.servers
@@ -83,11 +84,13 @@ class FleetLoop:
             if i:
                 server.stagger(i / n)
         fleet = self.fleet
+        readable: list[VehicleServer] | None = None
         while not should_stop() and fleet.t_s < until_sim_s:
-            self.poll()
+            self.poll(readable)
+            readable = None
             if fleet.t_s + fleet.tick_s <= self.clock.sim_target_s(fleet.t_s):
                 continue  # behind: no waiting
-            self._readable(IDLE_S)
+            readable = self._readable(IDLE_S)  # what woke the wait is read by the next poll
 
     def close(self) -> None:
         self._selector.close()
