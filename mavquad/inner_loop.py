@@ -66,7 +66,6 @@ class ControlRows:
     """
 
     def __init__(self, n: int) -> None:
-        self.n = n
         self.f = np.zeros((n, PLANT0 + mk.N_PLANT))
         self.i = np.zeros((n, 9), dtype=np.int64)
         self.i[:, I_COMMAND] = CMD_FIXED

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from pymavlink import mavutil
 
 from mavquad.autopilot.fleet import Fleet
 from mavquad.autopilot.vehicle import Autopilot
@@ -30,7 +29,7 @@ from mavquad.mavlink.link import mavlink2 as m
 from mavquad.mavlink.loop import FleetLoop
 from mavquad.mavlink.server import VehicleServer
 from mavquad.params import load_controller, load_vehicle
-from tests.harness import ROOT, command, fleet_process, free_udp_port, wait_for
+from tests.harness import ROOT, command, fleet_process, free_udp_port, gcs, wait_for
 from tests.mavsdk_client import until
 
 HOME = GeoOrigin(47.397742, 8.545594, 488.0)
@@ -83,8 +82,7 @@ class _FleetGcs:
         self.links = [MavLink(0, [("127.0.0.1", self.port)], sysid=1 + i) for i in range(n)]
         self.servers = [VehicleServer(ap, link, self.clock) for ap, link in zip(self.aps, self.links, strict=True)]
         self.loop = FleetLoop(self.servers, self.clock, Fleet(self.aps, [(0.0, 3.0 * i, 0.0) for i in range(n)]))
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=250,
-                                               source_component=190, dialect="common")
+        self.conn = gcs(self.port)
         self.latest: dict[tuple[int, str], object] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.loop.serve, args=(self._stop.is_set,), daemon=True)

@@ -13,8 +13,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mavquad.autopilot.vehicle import Autopilot
-from mavquad.inner_loop import ControlRows, step
+from mavquad.autopilot.vehicle import Autopilot, tick_all
+from mavquad.inner_loop import ControlRows
 
 __all__ = ["Fleet"]
 
@@ -57,13 +57,7 @@ class Fleet:
     def tick(self) -> None:
         """One navigation period for every vehicle."""
         aps = self.autopilots
-        for ap in aps:
-            ap.prepare_tick()
-        first, rows = aps[0], self.rows
-        step(rows, first.dt_s, first.flight.controller_every, first.nav_ticks)
-        xs, ws, ints = rows.x.copy(), rows.w.copy(), rows.i.tolist()  # one read-back for all
-        for i, ap in enumerate(aps):
-            ap.finish_tick(xs[i], ws[i], ints[i])
+        tick_all(aps, self.rows)
         if self.collide and len(aps) > 1:
             self._check_collisions()
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -52,7 +53,7 @@ from mavquad.wind import WindField, WindParams
 if TYPE_CHECKING:
     from mavquad.autopilot.estimation import Estimation
 
-__all__ = ["Autopilot"]
+__all__ = ["Autopilot", "tick_all"]
 
 LANDED_CONFIRM_S = 0.3  # on the ground this long while descending = landed
 IDLE_FRACTION = 0.3  # armed on the ground: rotors at this fraction of the hover speed
@@ -852,7 +853,17 @@ class Autopilot:
 
         This steps this autopilot's own rows; the vehicles of a :class:`~mavquad.autopilot.fleet.Fleet` are
         stepped by the fleet."""
-        self.prepare_tick()
-        rows = self._rows
-        step(rows, self.dt_s, self.flight.controller_every, self._nav_ticks)
-        self.finish_tick(rows.x[self._row].copy(), rows.w[self._row].copy(), rows.i[self._row].tolist())
+        tick_all((self,), self._rows)
+
+
+def tick_all(autopilots: Sequence[Autopilot], rows: ControlRows) -> None:
+    """One navigation period of ``autopilots``, bound to ``rows``: each outer loop's first half, one compiled
+    step of all the rows, one read-back, each outer loop's second half."""
+    for ap in autopilots:
+        ap.prepare_tick()
+    first = autopilots[0]
+    step(rows, first.dt_s, first.flight.controller_every, first.nav_ticks)
+    xs, ws, ints = rows.x.copy(), rows.w.copy(), rows.i.tolist()
+    for ap in autopilots:
+        i = ap._row
+        ap.finish_tick(xs[i], ws[i], ints[i])

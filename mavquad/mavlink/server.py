@@ -218,10 +218,13 @@ class VehicleServer:
 
     def _stream(self, wall_s: float) -> None:
         """Streams due on simulated time; the heartbeat on simulated and on wall time."""
-        enc, ap = self.link.encoder, self.ap
-        for msg_id in self.streams.due(ap.t_s):
-            self.send(telemetry.build(msg_id, enc, ap))
-        if ap.t_s - self._hb_sim >= HEARTBEAT_S or wall_s - self._hb_wall >= HEARTBEAT_S:
+        ap = self.ap
+        t = ap.flight.t_s
+        if t >= self.streams.next_s:
+            enc = self.link.encoder
+            for msg_id in self.streams.due(t):
+                self.send(telemetry.build(msg_id, enc, ap))
+        if t - self._hb_sim >= HEARTBEAT_S or wall_s - self._hb_wall >= HEARTBEAT_S:
             self.heartbeat()
 
     def receive(self, wall_s: float, unix_s: float) -> None:
@@ -234,12 +237,8 @@ class VehicleServer:
         nothing is: this runs for every vehicle of a fleet on every tick)."""
         for hook in self._sim_hooks:
             hook()
-        ap = self.ap
-        if ap.events or ap.mission_events or ap.armed is not self._state[0] or ap.mode is not self._state[1]:
-            self._after_change()
-        t = ap.flight.t_s
-        if t >= self.streams.next_s or t - self._hb_sim >= HEARTBEAT_S or wall_s - self._hb_wall >= HEARTBEAT_S:
-            self._stream(wall_s)
+        self._after_change()
+        self._stream(wall_s)
 
     def housekeeping(self, wall_s: float, services_due: bool, ticked: bool = False) -> None:
         """After each loop iteration: streams (unless a tick just looked at them), and service timeouts and
